@@ -1,0 +1,334 @@
+"""Forward models: from (d/R, nu, dV/V) to what a micrograph and a pressure gauge show.
+
+A forward model predicts, for a single-depression capsule of relative thickness d/R and Poisson
+ratio nu deflated to DeltaV/V:
+
+- the fold count W (mean and scatter),
+- the probabilities of the three shape states (spherical, axisymmetric bowl, polygonal),
+- the pressure difference in units of DeltaP_Landau = Y3D (d/R)^2, with its relative model sd,
+- whether (d/R, nu) lies inside the range where the model is defined (``valid``).
+
+All inputs broadcast against each other; the sampler calls ``predict`` once per step for every
+walker at the same time, so everything here is plain vectorised numpy.
+
+Two implementations:
+
+- :class:`LawsForward`: the published laws of Quilliet, Eur. Phys. J. E 35, 48 (2012), SPEC section 5.
+  They need no tables and are the default until the lookup tables ship.
+- :class:`TablesAdapter`: wraps the lookup tables of ``shellinfer.tables`` (issue 4) behind the
+  same protocol; :func:`make_forward` returns it for ``--forward tables``.
+
+To switch the CLI default to the tables once they ship, change :data:`DEFAULT_FORWARD` below.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from scipy.special import ndtr
+
+from .errors import InputError, TableError
+
+log = logging.getLogger(__name__)
+
+#: The forward model `shellinfer infer/analyse` use when ``--forward`` is not given.
+#: One-line switch: set to "tables" once shellinfer.tables ships a TablesForward (issue 4).
+DEFAULT_FORWARD = "laws"
+
+FORWARD_CHOICES = ("laws", "tables")
+
+
+@dataclass(frozen=True)
+class ForwardPrediction:
+    """Predicted observables, each an array of the broadcast input shape.
+
+    folds_mean, folds_sd: fold count W expected for a polygonal capsule and its scatter (counts).
+    p_spherical, p_axisymmetric, p_polygonal: state probabilities (sum to 1).
+    pressure_over_landau: DeltaP / (Y3D (d/R)^2); pressure_rel_sd: its relative model sd.
+    valid: True where (d/R, nu, dV/V) is inside the model's range.
+    """
+
+    folds_mean: np.ndarray
+    folds_sd: np.ndarray
+    p_spherical: np.ndarray
+    p_axisymmetric: np.ndarray
+    p_polygonal: np.ndarray
+    pressure_over_landau: np.ndarray
+    pressure_rel_sd: np.ndarray
+    valid: np.ndarray
+
+
+@runtime_checkable
+class ForwardModel(Protocol):
+    """What the inference needs from a forward model."""
+
+    name: str
+    version: str
+
+    def predict(self, d_over_r, poisson, dv_over_v) -> ForwardPrediction: ...
+
+    def describe(self) -> str: ...
+
+    def domain(self) -> "ForwardDomain": ...
+
+
+@dataclass(frozen=True)
+class ForwardDomain:
+    """Where a forward model is defined: a box in nu and a band in fvk = 12 (1 - nu^2) / (d/R)^2.
+
+    The d/R range at a given nu is [sqrt(12 (1 - nu^2) / fvk_max), sqrt(12 (1 - nu^2) / fvk_min)];
+    its width in log d/R does not depend on nu.
+    """
+
+    fvk_min: float
+    fvk_max: float
+    poisson_min: float
+    poisson_max: float
+    dv_over_v_max: float
+
+    def d_over_r_bounds(self, poisson):
+        """(lower, upper) d/R bounds at the given nu (arrays broadcast like ``poisson``)."""
+        one_m = 12.0 * (1.0 - np.asarray(poisson, dtype=float) ** 2)
+        return np.sqrt(one_m / self.fvk_max), np.sqrt(one_m / self.fvk_min)
+
+    def contains(self, d_over_r, poisson):
+        d_over_r = np.asarray(d_over_r, dtype=float)
+        poisson = np.asarray(poisson, dtype=float)
+        inside_nu = (poisson >= self.poisson_min) & (poisson <= self.poisson_max)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            fvk = 12.0 * (1.0 - poisson**2) / d_over_r**2
+        return inside_nu & (d_over_r > 0) & (fvk >= self.fvk_min) & (fvk <= self.fvk_max)
+
+
+def fvk_from(d_over_r, poisson):
+    """Foppl-von Karman number gamma = 12 (1 - nu^2) (R/d)^2 (SPEC 1)."""
+    return 12.0 * (1.0 - np.asarray(poisson, dtype=float) ** 2) / np.asarray(d_over_r, dtype=float) ** 2
+
+
+def d_over_r_from(fvk, poisson):
+    """d/R = sqrt(12 (1 - nu^2) / gamma) (SPEC 1)."""
+    return np.sqrt(12.0 * (1.0 - np.asarray(poisson, dtype=float) ** 2) / np.asarray(fvk, dtype=float))
+
+
+# --- The published laws (Quilliet 2012) -------------------------------------------------------
+
+
+def buckle1_volume(d_over_r, poisson):
+    """First (sphere -> bowl) buckling volume, paper eq. (Buck1 tridi):
+    (DeltaV/V)_buck1 = sqrt(3 (1 - nu) / (1 + nu)) d/R."""
+    nu = np.asarray(poisson, dtype=float)
+    return np.sqrt(3.0 * (1.0 - nu) / (1.0 + nu)) * np.asarray(d_over_r, dtype=float)
+
+
+def buckle2_volume(d_over_r, poisson):
+    """Second (bowl -> polygonal) buckling volume, paper eq. (Buck2 tridi):
+    (DeltaV/V)_buck2 = 571 ((d/R) / sqrt(1 - nu^2))^2.17 (= 8470 gamma^-1.085).
+    Values above 1 mean no polygonal depression (gamma < 4170)."""
+    nu = np.asarray(poisson, dtype=float)
+    return 571.0 * (np.asarray(d_over_r, dtype=float) / np.sqrt(1.0 - nu**2)) ** 2.17
+
+
+def folds_deflated(d_over_r):
+    """Fold count when deeply deflated (0.53 <= DeltaV/V <= 0.76), paper eq. for fig. W_moyenn:
+    W_deflated = 0.940 (d/R)^-1/2, i.e. fold size 2 pi R / W = 6.7 sqrt(d R)."""
+    return 0.940 / np.sqrt(np.asarray(d_over_r, dtype=float))
+
+
+def pressure_prebuckling_over_landau(d_over_r, poisson, dv_over_v):
+    """Linear pre-buckling response (paper sec. Buckling volume, after Knoche 2011):
+    DeltaV/V = 3 (1 - nu)/2 (R/d) DeltaP/Y3D  =>  DeltaP/DeltaP_Landau = 2 (DeltaV/V) / (3 (1 - nu) d/R).
+    At the buckling volume it equals the Hutchinson pressure 2 / sqrt(3 (1 - nu^2))."""
+    nu = np.asarray(poisson, dtype=float)
+    return 2.0 * np.asarray(dv_over_v, dtype=float) / (3.0 * (1.0 - nu) * np.asarray(d_over_r, dtype=float))
+
+
+def pressure_min_over_landau(d_over_r, poisson):
+    """Post-buckling pressure minimum, paper master curve (fig. Master-curve):
+    DeltaP_min / Y3D (1 - nu^2)^0.773 = 0.75 (d/R)^2.5  =>  DeltaP_min/DeltaP_Landau = 0.75 (d/R)^0.5 (1 - nu^2)^-0.773."""
+    nu = np.asarray(poisson, dtype=float)
+    return 0.75 * np.sqrt(np.asarray(d_over_r, dtype=float)) * (1.0 - nu**2) ** -0.773
+
+
+@dataclass(frozen=True)
+class LawsForward:
+    """The paper's published laws as a forward model (no simulation, no tables).
+
+    Laws (Quilliet 2012; SPEC 5):
+
+    - first buckling at (DeltaV/V)_1 = sqrt(3 (1 - nu)/(1 + nu)) d/R (checked for nu in [-0.8, 0.5]);
+    - second buckling at (DeltaV/V)_2 = 571 ((d/R)/sqrt(1 - nu^2))^2.17 (none for gamma < 4170);
+    - W = 0.940 (d/R)^-1/2 for 0.53 <= DeltaV/V <= 0.76, with scatter ``folds_scatter`` (typical +-1);
+    - pressure: pre-buckling linear law up to the Hutchinson pressure 2/sqrt(3 (1 - nu^2)) DeltaP_Landau,
+      after buckling the master curve 0.75 (d/R)^0.5 (1 - nu^2)^-0.773 DeltaP_Landau (d/R >= 0.014).
+
+    Choices made here, not in the paper (stated in ``describe()``):
+
+    - the state thresholds are smoothed: P(buckled) = Phi(ln((DeltaV/V) / (DeltaV/V)_1) / width1),
+      P(polygonal | buckled) = Phi(ln((DeltaV/V) / (DeltaV/V)_2) / width2) (log-normal threshold scatter);
+    - outside 0.53 <= DeltaV/V <= 0.76 the W law is extrapolated with a widened scatter
+      sd = sqrt(folds_scatter^2 + (W * distance)^2), distance = how far DeltaV/V lies outside the range;
+    - after buckling the pressure is the master-curve minimum with relative sd ``plateau_rel_sd``
+      (the paper's ~15 % plateau variation); for d/R < 0.014 the pressure rises again after the drop
+      by an amount the paper does not give: the relative sd is widened to ``thin_rel_sd`` there;
+    - pre-buckling pressure relative sd ``prebuckling_rel_sd``;
+    - across the smooth transition the pressure mean/sd are the moments of the pre/post mixture.
+
+    Domain (``valid``): gamma in [800, 4.7e5] (the paper's simulated range), nu in [-0.95, 0.5]
+    (the paper checked -0.8 .. 0.5; below -0.8 is an extrapolation of smooth laws),
+    DeltaV/V in [0, 0.9] (self-contact near 0.9).
+    """
+
+    folds_scatter: float = 1.0
+    buckle1_width: float = 0.10
+    buckle2_width: float = 0.20
+    prebuckling_rel_sd: float = 0.05
+    plateau_rel_sd: float = 0.15
+    thin_rel_sd: float = 0.50
+    folds_range: tuple = (0.53, 0.76)
+    fvk_min: float = 8.0e2
+    fvk_max: float = 4.7e5
+    poisson_min: float = -0.95
+    poisson_max: float = 0.5
+    dv_over_v_max: float = 0.9
+    name: str = field(default="laws", init=False)
+    version: str = field(default="quilliet2012-laws/1", init=False)
+
+    def domain(self) -> ForwardDomain:
+        return ForwardDomain(self.fvk_min, self.fvk_max, self.poisson_min, self.poisson_max, self.dv_over_v_max)
+
+    def state_probabilities(self, d_over_r, poisson, dv_over_v):
+        """(p_spherical, p_axisymmetric, p_polygonal) through the two smoothed thresholds.
+
+        When the second threshold lies below the first (thinnest shells) the sphere goes straight to
+        the polygonal state at first buckling, as the paper observes."""
+        v = np.clip(np.asarray(dv_over_v, dtype=float), 1e-12, None)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p_buckled = ndtr(np.log(v / buckle1_volume(d_over_r, poisson)) / self.buckle1_width)
+            p_poly_given = ndtr(np.log(v / buckle2_volume(d_over_r, poisson)) / self.buckle2_width)
+        p_buckled = np.nan_to_num(p_buckled, nan=0.0)
+        p_poly_given = np.nan_to_num(p_poly_given, nan=0.0)
+        return 1.0 - p_buckled, p_buckled * (1.0 - p_poly_given), p_buckled * p_poly_given
+
+    def predict(self, d_over_r, poisson, dv_over_v) -> ForwardPrediction:
+        x, nu, v = np.broadcast_arrays(
+            np.asarray(d_over_r, dtype=float), np.asarray(poisson, dtype=float), np.asarray(dv_over_v, dtype=float)
+        )
+        valid = self.domain().contains(x, nu) & (v >= 0) & (v <= self.dv_over_v_max)
+        # Evaluate the laws only at admissible points so that nu = -1 or d/R <= 0 give no warnings.
+        xs = np.where(valid, x, 0.01)
+        nus = np.where(valid, nu, 0.0)
+        vs = np.where(valid, v, 0.5)
+
+        folds = folds_deflated(xs)
+        lo, hi = self.folds_range
+        distance = np.maximum(lo - vs, 0.0) + np.maximum(vs - hi, 0.0)
+        folds_sd = np.sqrt(self.folds_scatter**2 + (folds * distance) ** 2)
+
+        p_sph, p_axi, p_pol = self.state_probabilities(xs, nus, vs)
+        p_buckled = p_axi + p_pol
+
+        pre = pressure_prebuckling_over_landau(xs, nus, vs)
+        post = pressure_min_over_landau(xs, nus)
+        post_rel = np.where(xs >= 0.014, self.plateau_rel_sd, self.thin_rel_sd)
+        mean = p_sph * pre + p_buckled * post
+        second = p_sph * pre**2 * (1.0 + self.prebuckling_rel_sd**2) + p_buckled * post**2 * (1.0 + post_rel**2)
+        rel_sd = np.sqrt(np.maximum(second - mean**2, 0.0)) / mean
+
+        return ForwardPrediction(
+            folds_mean=folds,
+            folds_sd=folds_sd,
+            p_spherical=p_sph,
+            p_axisymmetric=p_axi,
+            p_polygonal=p_pol,
+            pressure_over_landau=mean,
+            pressure_rel_sd=rel_sd,
+            valid=valid,
+        )
+
+    def describe(self) -> str:
+        lo, hi = self.folds_range
+        return (
+            f"Published laws of Quilliet, Eur. Phys. J. E 35, 48 (2012) (forward model '{self.name}', "
+            f"version {self.version}). First buckling at DeltaV/V = sqrt(3(1-nu)/(1+nu)) d/R and second "
+            f"buckling at 571 ((d/R)/sqrt(1-nu^2))^2.17 (none for gamma < 4170), each smoothed with a "
+            f"log-normal threshold scatter of {self.buckle1_width:g} and {self.buckle2_width:g}; fold count "
+            f"W = 0.940 (d/R)^-1/2 with sd {self.folds_scatter:g} for {lo:g} <= DeltaV/V <= {hi:g}, "
+            f"extrapolated outside that range with an sd widened by W times the distance in DeltaV/V; "
+            f"pressure: linear pre-buckling law up to 2/sqrt(3(1-nu^2)) DeltaP_Landau "
+            f"(relative sd {self.prebuckling_rel_sd:g}), then the master curve DeltaP_min = 0.75 "
+            f"(d/R)^0.5 (1-nu^2)^-0.773 DeltaP_Landau (relative sd {self.plateau_rel_sd:g} for d/R >= 0.014, "
+            f"{self.thin_rel_sd:g} below, where the paper only gives the minimum). Defined for gamma in "
+            f"[{self.fvk_min:g}, {self.fvk_max:g}], nu in [{self.poisson_min:g}, {self.poisson_max:g}] "
+            f"(the paper checked nu in [-0.8, 0.5]) and DeltaV/V in [0, {self.dv_over_v_max:g}]."
+        )
+
+
+# --- Lookup tables (issue 4) ------------------------------------------------------------------
+
+_PREDICTION_FIELDS = tuple(ForwardPrediction.__dataclass_fields__)
+
+
+@dataclass(frozen=True)
+class TablesAdapter:
+    """The lookup tables of ``shellinfer.tables`` behind the :class:`ForwardModel` protocol.
+
+    Contract expected of the wrapped object (issue 4): attributes ``name``/``version`` (optional),
+    ``interpolate(d_over_r=..., poisson=..., dv_over_v=...)`` vectorised, returning an object or
+    mapping with the :class:`ForwardPrediction` field names, and optionally ``domain()``.
+    """
+
+    tables: object
+    name: str = field(default="tables", init=False)
+
+    @property
+    def version(self) -> str:
+        return str(getattr(self.tables, "version", "unknown"))
+
+    def domain(self) -> ForwardDomain:
+        dom = getattr(self.tables, "domain", None)
+        if callable(dom):
+            got = dom()
+            if isinstance(got, ForwardDomain):
+                return got
+            return ForwardDomain(**{k: float(getattr(got, k)) for k in ForwardDomain.__dataclass_fields__})
+        raise TableError("the lookup tables do not report their coverage (domain()); cannot set the prior")
+
+    def predict(self, d_over_r, poisson, dv_over_v) -> ForwardPrediction:
+        got = self.tables.interpolate(d_over_r=d_over_r, poisson=poisson, dv_over_v=dv_over_v)
+        getter = got.__getitem__ if isinstance(got, dict) else lambda k: getattr(got, k)
+        try:
+            values = {k: np.asarray(getter(k)) for k in _PREDICTION_FIELDS}
+        except (KeyError, AttributeError) as exc:
+            raise TableError(f"lookup-table interpolation lacks the field {exc}") from None
+        values["valid"] = values["valid"].astype(bool)
+        return ForwardPrediction(**values)
+
+    def describe(self) -> str:
+        desc = getattr(self.tables, "describe", None)
+        text = desc() if callable(desc) else "lookup tables interpolated in (d/R, nu, dV/V)"
+        return f"Lookup tables from the shellinfer solver (forward model 'tables', version {self.version}): {text}"
+
+
+def make_forward(name: str | None = None) -> ForwardModel:
+    """The forward model called ``name`` ('laws' or 'tables'; None: :data:`DEFAULT_FORWARD`).
+
+    Raises TableError when the tables are asked for but not available, InputError for unknown names."""
+    name = name or DEFAULT_FORWARD
+    if name == "laws":
+        return LawsForward()
+    if name == "tables":
+        try:
+            from . import tables as _tables  # issue 4; may not exist yet
+        except ImportError as exc:
+            raise TableError(
+                f"the lookup-table forward model is not available ({exc}); use --forward laws"
+            ) from None
+        cls = getattr(_tables, "TablesForward", None)
+        if cls is None:
+            raise TableError("shellinfer.tables has no TablesForward yet; use --forward laws")
+        obj = cls()
+        return obj if isinstance(obj, ForwardModel) else TablesAdapter(obj)
+    raise InputError(f"unknown forward model {name!r}; choose one of {', '.join(FORWARD_CHOICES)}")
