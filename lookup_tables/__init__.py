@@ -1,0 +1,1 @@
+"""Shipped lookup tables (data files: ``<name>.manifest.json`` + ``<name>.*.parquet``); see README.md here."""
