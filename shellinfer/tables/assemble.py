@@ -131,7 +131,8 @@ def grid_frame(stored_runs, dv_nodes: np.ndarray, fvk_axis, poisson_axis, folds_
                 cov[k], pres[k], state[k], rim[k] = _resample_run(rows, dv_nodes)
                 poly = rows[rows["state"] == "polygonal"]
                 pdv, pw = poly["dv_over_v"].to_numpy(float), poly["folds"].to_numpy(float)
-                for j in np.flatnonzero(cov[k]):
+                # W given a polygonal dimple: only runs polygonal at the node contribute their window.
+                for j in np.flatnonzero(cov[k] & (state[k] == "polygonal")):
                     samples[j].extend(pw[np.abs(pdv - dv_nodes[j]) <= folds_window + 1e-12])
             n_runs = cov.sum(axis=0)
             with np.errstate(invalid="ignore", divide="ignore"):
