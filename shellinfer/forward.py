@@ -15,7 +15,7 @@ Two implementations:
 
 - :class:`LawsForward`: the published laws of Quilliet, Eur. Phys. J. E 35, 48 (2012), SPEC section 5.
   They need no tables and are the default until the lookup tables ship.
-- :class:`TablesAdapter`: wraps the lookup tables of ``shellinfer.tables`` (issue 4) behind the
+- :class:`TablesForward`: wraps the lookup tables of ``shellinfer.tables`` (issue 4) behind the
   same protocol; :func:`make_forward` returns it for ``--forward tables``.
 
 To switch the CLI default to the tables once they ship, change :data:`DEFAULT_FORWARD` below.
@@ -268,67 +268,87 @@ class LawsForward:
 
 # --- Lookup tables (issue 4) ------------------------------------------------------------------
 
-_PREDICTION_FIELDS = tuple(ForwardPrediction.__dataclass_fields__)
 
+@dataclass(frozen=True, eq=False)
+class TablesForward:
+    """The solver's lookup tables (``shellinfer.tables.Table``) behind the :class:`ForwardModel` protocol.
 
-@dataclass(frozen=True)
-class TablesAdapter:
-    """The lookup tables of ``shellinfer.tables`` behind the :class:`ForwardModel` protocol.
+    ``table`` is anything with ``interpolate(d_over_r, poisson, dv_over_v) -> dict`` (keys folds_mean,
+    folds_sd, pressure_over_landau, p_spherical, p_axisymmetric, p_polygonal, p_multi, in_range),
+    ``coverage`` (fvk_min, fvk_max, poisson list, dv_over_v_max), ``version`` and ``describe()``.
 
-    Contract expected of the wrapped object (issue 4): attributes ``name``/``version`` (optional),
-    ``interpolate(d_over_r=..., poisson=..., dv_over_v=...)`` vectorised, returning an object or
-    mapping with the :class:`ForwardPrediction` field names, and optionally ``domain()``.
+    Choices made here (stated in ``describe()``):
+
+    - the tables give p_multi (several dimples, a failure of the numerical protocol); an observed
+      single-depression capsule is compared with the three single-depression states renormalised
+      by 1 - p_multi;
+    - folds_sd is floored at ``folds_sd_floor`` (the paper's minimum error bar, 0.5);
+    - the tables carry no pressure scatter: a relative sd ``pressure_rel_sd`` is assumed;
+    - ``valid`` is the table's ``in_range`` (no extrapolation, holes in the coverage excluded).
     """
 
-    tables: object
+    table: object
+    folds_sd_floor: float = 0.5
+    pressure_rel_sd: float = 0.15
     name: str = field(default="tables", init=False)
 
     @property
     def version(self) -> str:
-        return str(getattr(self.tables, "version", "unknown"))
+        return str(getattr(self.table, "version", "unknown"))
 
     def domain(self) -> ForwardDomain:
-        dom = getattr(self.tables, "domain", None)
-        if callable(dom):
-            got = dom()
-            if isinstance(got, ForwardDomain):
-                return got
-            return ForwardDomain(**{k: float(getattr(got, k)) for k in ForwardDomain.__dataclass_fields__})
-        raise TableError("the lookup tables do not report their coverage (domain()); cannot set the prior")
+        c = self.table.coverage
+        nu = np.asarray(c["poisson"], dtype=float)
+        return ForwardDomain(float(c["fvk_min"]), float(c["fvk_max"]), float(nu.min()), float(nu.max()), float(c["dv_over_v_max"]))
 
     def predict(self, d_over_r, poisson, dv_over_v) -> ForwardPrediction:
-        got = self.tables.interpolate(d_over_r=d_over_r, poisson=poisson, dv_over_v=dv_over_v)
-        getter = got.__getitem__ if isinstance(got, dict) else lambda k: getattr(got, k)
-        try:
-            values = {k: np.asarray(getter(k)) for k in _PREDICTION_FIELDS}
-        except (KeyError, AttributeError) as exc:
-            raise TableError(f"lookup-table interpolation lacks the field {exc}") from None
-        values["valid"] = values["valid"].astype(bool)
-        return ForwardPrediction(**values)
+        out = self.table.interpolate(d_over_r, poisson, dv_over_v)
+        valid = np.asarray(out["in_range"], dtype=bool)
+        p_sph, p_axi, p_pol = (np.nan_to_num(np.asarray(out[k], dtype=float)) for k in ("p_spherical", "p_axisymmetric", "p_polygonal"))
+        single = p_sph + p_axi + p_pol
+        valid = valid & (single > 1e-9)
+        norm = np.where(valid, single, 1.0)
+        folds = np.asarray(out["folds_mean"], dtype=float)
+        # W is conditional on a polygonal dimple: NaN only where no surrounding node is polygonal,
+        # i.e. where p_polygonal = 0 and the state term already excludes the point.
+        has_folds = np.isfinite(folds)
+        folds_sd = np.where(has_folds, np.fmax(np.nan_to_num(np.asarray(out["folds_sd"], dtype=float)), self.folds_sd_floor), 1.0)
+        pol = np.asarray(out["pressure_over_landau"], dtype=float)
+        valid = valid & np.isfinite(pol) & (pol > 0)
+        return ForwardPrediction(
+            folds_mean=np.where(has_folds, folds, 0.0),
+            folds_sd=folds_sd,
+            p_spherical=p_sph / norm,
+            p_axisymmetric=p_axi / norm,
+            p_polygonal=p_pol / norm,
+            pressure_over_landau=np.where(valid, pol, 1.0),
+            pressure_rel_sd=np.full(valid.shape, self.pressure_rel_sd),
+            valid=valid,
+        )
 
     def describe(self) -> str:
-        desc = getattr(self.tables, "describe", None)
-        text = desc() if callable(desc) else "lookup tables interpolated in (d/R, nu, dV/V)"
-        return f"Lookup tables from the shellinfer solver (forward model 'tables', version {self.version}): {text}"
+        desc = getattr(self.table, "describe", None)
+        text = desc() if callable(desc) else "lookup tables interpolated in (log fvk, nu, dV/V)"
+        return (
+            f"Lookup tables of the shellinfer solver (forward model '{self.name}', version {self.version}), "
+            f"multilinear interpolation, no extrapolation. State probabilities renormalised over the three "
+            f"single-depression states; W sd floored at {self.folds_sd_floor:g}; pressure relative sd "
+            f"{self.pressure_rel_sd:g} assumed. {text}"
+        )
 
 
-def make_forward(name: str | None = None) -> ForwardModel:
+def make_forward(name: str | None = None, table_path=None) -> ForwardModel:
     """The forward model called ``name`` ('laws' or 'tables'; None: :data:`DEFAULT_FORWARD`).
 
-    Raises TableError when the tables are asked for but not available, InputError for unknown names."""
+    ``table_path``: a table manifest or folder for 'tables' (None: the shipped table). Raises
+    TableError when the tables are asked for but not available, InputError for unknown names."""
     name = name or DEFAULT_FORWARD
     if name == "laws":
         return LawsForward()
     if name == "tables":
         try:
-            from . import tables as _tables  # issue 4; may not exist yet
+            from .tables import load_table  # issue 4
         except ImportError as exc:
-            raise TableError(
-                f"the lookup-table forward model is not available ({exc}); use --forward laws"
-            ) from None
-        cls = getattr(_tables, "TablesForward", None)
-        if cls is None:
-            raise TableError("shellinfer.tables has no TablesForward yet; use --forward laws")
-        obj = cls()
-        return obj if isinstance(obj, ForwardModel) else TablesAdapter(obj)
+            raise TableError(f"the lookup-table forward model is not available ({exc}); use --forward laws") from None
+        return TablesForward(load_table(table_path))
     raise InputError(f"unknown forward model {name!r}; choose one of {', '.join(FORWARD_CHOICES)}")

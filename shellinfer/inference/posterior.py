@@ -191,6 +191,9 @@ def atomic_write_bytes(path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file ordinary permissions
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -298,7 +301,7 @@ def assemble(problem: Problem, run: ChainRun, prior_theta: np.ndarray, rng, seed
     if "young_pa" not in samples:
         identified["young_pa"] = False
         reasons["young_pa"] = (
-            "not identified: at imposed volume Y3D does not change the shape; give a pressure "
+            "at imposed volume Y3D does not change the shape; give a pressure "
             "(--pressure-pa, --pressure-sd-pa) to constrain it"
         )
     nu_prior_sd, nu_post_sd = float(np.std(prior["poisson"])), float(np.std(samples["poisson"]))
