@@ -149,6 +149,7 @@ def run_sweep(specs, store, *, run_fn=None, workers=None, dask=None, threads_per
 def _run_local(todo, run_fn, n_workers, threads_per_run, on_result, on_error):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
     # spawn, not fork: the parent may hold threads (logging, BLAS) and the thread cap must precede
     # numpy's import in the worker.
@@ -161,6 +162,13 @@ def _run_local(todo, run_fn, n_workers, threads_per_run, on_result, on_error):
             spec = futures[future]
             try:
                 result = future.result()
+            except BrokenProcessPool as exc:
+                # A worker died (killed, out of memory): every queued run fails with it. Report it once
+                # per run, stop; the next invocation recomputes them.
+                for other in futures:
+                    if not (other.done() and other.exception() is None):
+                        on_error(futures[other], exc)
+                break
             except Exception as exc:  # noqa: BLE001
                 on_error(spec, exc)
                 continue
