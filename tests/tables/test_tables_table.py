@@ -128,3 +128,20 @@ def test_shipped_table_loads_or_says_none_is_shipped():
             load_table()
     with pytest.raises(TableError, match="no table manifest"):
         load_table("/nonexistent/sweep.manifest.json")
+
+
+def test_single_point_table(tmp_path):
+    """A one-run table (a trial sweep) answers only at its own (fvk, nu) and says so elsewhere."""
+    from shellinfer.sweep import run_sweep
+    from shellinfer.tables import RunSpec
+    from shellinfer.tables.laws import write_laws
+    from tables_double import fake_run
+
+    spec = RunSpec(2e4, 0.3, 0, 642, 0.5)
+    store = RunStore(tmp_path / "s")
+    run_sweep([spec], store, run_fn=fake_run, workers=1)
+    table = load_table(assemble(store, [spec], tmp_path / "t", allow_test_double=True), allow_test_double=True)
+    out = table.interpolate_fvk([2e4, 2e4, 2.1e4, 2e4], [0.3, 0.31, 0.3, 0.3], [0.2, 0.2, 0.2, 0.55])
+    assert out["in_range"].tolist() == [True, False, False, False]
+    laws = json.loads(write_laws(table, tmp_path / "laws").read_text())
+    assert laws["folds_exponent"] is None and laws["coverage"]["runs"] == 1
