@@ -203,6 +203,149 @@ class LawsForward:
         """(p_spherical, p_axisymmetric, p_polygonal) through the two smoothed thresholds.
 
         When the second threshold lies below the first (thinnest shells) the sphere goes straight to
+        the polygonal state at first buckling, as the paper observes. Inputs must be admissible
+        (0 < d/R, -1 < nu < 1); DeltaV/V <= 0 counts as spherical."""
+        v = np.maximum(np.asarray(dv_over_v, dtype=float), 1e-12)
+        log_v = np.log(v)
+        p_buckled = ndtr((log_v - np.log(buckle1_volume(d_over_r, poisson))) / self.buckle1_width)
+        p_poly_given = ndtr((log_v - np.log(buckle2_volume(d_over_r, poisson))) / self.buckle2_width)
+        return 1.0 - p_buckled, p_buckled * (1.0 - p_poly_given), p_buckled * p_poly_given
+
+    def predict(self, d_over_r, poisson, dv_over_v) -> ForwardPrediction: ...
+
+    def describe(self) -> str: ...
+
+    def domain(self) -> "ForwardDomain": ...
+
+
+@dataclass(frozen=True)
+class ForwardDomain:
+    """Where a forward model is defined: a box in nu and a band in fvk = 12 (1 - nu^2) / (d/R)^2.
+
+    The d/R range at a given nu is [sqrt(12 (1 - nu^2) / fvk_max), sqrt(12 (1 - nu^2) / fvk_min)];
+    its width in log d/R does not depend on nu.
+    """
+
+    fvk_min: float
+    fvk_max: float
+    poisson_min: float
+    poisson_max: float
+    dv_over_v_max: float
+
+    def d_over_r_bounds(self, poisson):
+        """(lower, upper) d/R bounds at the given nu (arrays broadcast like ``poisson``)."""
+        one_m = 12.0 * (1.0 - np.asarray(poisson, dtype=float) ** 2)
+        return np.sqrt(one_m / self.fvk_max), np.sqrt(one_m / self.fvk_min)
+
+    def contains(self, d_over_r, poisson):
+        d_over_r = np.asarray(d_over_r, dtype=float)
+        poisson = np.asarray(poisson, dtype=float)
+        inside_nu = (poisson >= self.poisson_min) & (poisson <= self.poisson_max)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            fvk = 12.0 * (1.0 - poisson**2) / d_over_r**2
+        return inside_nu & (d_over_r > 0) & (fvk >= self.fvk_min) & (fvk <= self.fvk_max)
+
+
+def fvk_from(d_over_r, poisson):
+    """Foppl-von Karman number gamma = 12 (1 - nu^2) (R/d)^2 (SPEC 1)."""
+    return 12.0 * (1.0 - np.asarray(poisson, dtype=float) ** 2) / np.asarray(d_over_r, dtype=float) ** 2
+
+
+def d_over_r_from(fvk, poisson):
+    """d/R = sqrt(12 (1 - nu^2) / gamma) (SPEC 1)."""
+    return np.sqrt(12.0 * (1.0 - np.asarray(poisson, dtype=float) ** 2) / np.asarray(fvk, dtype=float))
+
+
+# --- The published laws (Quilliet 2012) -------------------------------------------------------
+
+
+def buckle1_volume(d_over_r, poisson):
+    """First (sphere -> bowl) buckling volume, paper eq. (Buck1 tridi):
+    (DeltaV/V)_buck1 = sqrt(3 (1 - nu) / (1 + nu)) d/R."""
+    nu = np.asarray(poisson, dtype=float)
+    return np.sqrt(3.0 * (1.0 - nu) / (1.0 + nu)) * np.asarray(d_over_r, dtype=float)
+
+
+def buckle2_volume(d_over_r, poisson):
+    """Second (bowl -> polygonal) buckling volume, paper eq. (Buck2 tridi):
+    (DeltaV/V)_buck2 = 571 ((d/R) / sqrt(1 - nu^2))^2.17 (= 8470 gamma^-1.085).
+    Values above 1 mean no polygonal depression (gamma < 4170)."""
+    nu = np.asarray(poisson, dtype=float)
+    return 571.0 * (np.asarray(d_over_r, dtype=float) / np.sqrt(1.0 - nu**2)) ** 2.17
+
+
+def folds_deflated(d_over_r):
+    """Fold count when deeply deflated (0.53 <= DeltaV/V <= 0.76), paper eq. for fig. W_moyenn:
+    W_deflated = 0.940 (d/R)^-1/2, i.e. fold size 2 pi R / W = 6.7 sqrt(d R)."""
+    return 0.940 / np.sqrt(np.asarray(d_over_r, dtype=float))
+
+
+def pressure_prebuckling_over_landau(d_over_r, poisson, dv_over_v):
+    """Linear pre-buckling response (paper sec. Buckling volume, after Knoche 2011):
+    DeltaV/V = 3 (1 - nu)/2 (R/d) DeltaP/Y3D  =>  DeltaP/DeltaP_Landau = 2 (DeltaV/V) / (3 (1 - nu) d/R).
+    At the buckling volume it equals the Hutchinson pressure 2 / sqrt(3 (1 - nu^2))."""
+    nu = np.asarray(poisson, dtype=float)
+    return 2.0 * np.asarray(dv_over_v, dtype=float) / (3.0 * (1.0 - nu) * np.asarray(d_over_r, dtype=float))
+
+
+def pressure_min_over_landau(d_over_r, poisson):
+    """Post-buckling pressure minimum, paper master curve (fig. Master-curve):
+    DeltaP_min / Y3D (1 - nu^2)^0.773 = 0.75 (d/R)^2.5  =>  DeltaP_min/DeltaP_Landau = 0.75 (d/R)^0.5 (1 - nu^2)^-0.773."""
+    nu = np.asarray(poisson, dtype=float)
+    return 0.75 * np.sqrt(np.asarray(d_over_r, dtype=float)) * (1.0 - nu**2) ** -0.773
+
+
+@dataclass(frozen=True)
+class LawsForward:
+    """The paper's published laws as a forward model (no simulation, no tables).
+
+    Laws (Quilliet 2012; SPEC 5):
+
+    - first buckling at (DeltaV/V)_1 = sqrt(3 (1 - nu)/(1 + nu)) d/R (checked for nu in [-0.8, 0.5]);
+    - second buckling at (DeltaV/V)_2 = 571 ((d/R)/sqrt(1 - nu^2))^2.17 (none for gamma < 4170);
+    - W = 0.940 (d/R)^-1/2 for 0.53 <= DeltaV/V <= 0.76, with scatter ``folds_scatter`` (typical +-1);
+    - pressure: pre-buckling linear law up to the Hutchinson pressure 2/sqrt(3 (1 - nu^2)) DeltaP_Landau,
+      after buckling the master curve 0.75 (d/R)^0.5 (1 - nu^2)^-0.773 DeltaP_Landau (d/R >= 0.014).
+
+    Choices made here, not in the paper (stated in ``describe()``):
+
+    - the state thresholds are smoothed: P(buckled) = Phi(ln((DeltaV/V) / (DeltaV/V)_1) / width1),
+      P(polygonal | buckled) = Phi(ln((DeltaV/V) / (DeltaV/V)_2) / width2) (log-normal threshold scatter);
+    - outside 0.53 <= DeltaV/V <= 0.76 the W law is extrapolated with a widened scatter
+      sd = sqrt(folds_scatter^2 + (W * distance)^2), distance = how far DeltaV/V lies outside the range;
+    - after buckling the pressure is the master-curve minimum with relative sd ``plateau_rel_sd``
+      (the paper's ~15 % plateau variation); for d/R < 0.014 the pressure rises again after the drop
+      by an amount the paper does not give: the relative sd is widened to ``thin_rel_sd`` there;
+    - pre-buckling pressure relative sd ``prebuckling_rel_sd``;
+    - across the smooth transition the pressure mean/sd are the moments of the pre/post mixture.
+
+    Domain (``valid``): gamma in [800, 4.7e5] (the paper's simulated range), nu in [-0.95, 0.5]
+    (the paper checked -0.8 .. 0.5; below -0.8 is an extrapolation of smooth laws),
+    DeltaV/V in [0, 0.9] (self-contact near 0.9).
+    """
+
+    folds_scatter: float = 1.0
+    buckle1_width: float = 0.10
+    buckle2_width: float = 0.20
+    prebuckling_rel_sd: float = 0.05
+    plateau_rel_sd: float = 0.15
+    thin_rel_sd: float = 0.50
+    folds_range: tuple = (0.53, 0.76)
+    fvk_min: float = 8.0e2
+    fvk_max: float = 4.7e5
+    poisson_min: float = -0.95
+    poisson_max: float = 0.5
+    dv_over_v_max: float = 0.9
+    name: str = field(default="laws", init=False)
+    version: str = field(default="quilliet2012-laws/1", init=False)
+
+    def domain(self) -> ForwardDomain:
+        return ForwardDomain(self.fvk_min, self.fvk_max, self.poisson_min, self.poisson_max, self.dv_over_v_max)
+
+    def state_probabilities(self, d_over_r, poisson, dv_over_v):
+        """(p_spherical, p_axisymmetric, p_polygonal) through the two smoothed thresholds.
+
+        When the second threshold lies below the first (thinnest shells) the sphere goes straight to
         the polygonal state at first buckling, as the paper observes."""
         v = np.clip(np.asarray(dv_over_v, dtype=float), 1e-12, None)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -235,7 +378,8 @@ class LawsForward:
         post_rel = np.where(xs >= 0.014, self.plateau_rel_sd, self.thin_rel_sd)
         mean = p_sph * pre + p_buckled * post
         second = p_sph * pre**2 * (1.0 + self.prebuckling_rel_sd**2) + p_buckled * post**2 * (1.0 + post_rel**2)
-        rel_sd = np.sqrt(np.maximum(second - mean**2, 0.0)) / mean
+        spread = np.sqrt(np.maximum(second - mean**2, 0.0))
+        rel_sd = np.where(mean > 0, spread / np.where(mean > 0, mean, 1.0), self.prebuckling_rel_sd)  # mean = 0 only at dV/V = 0
 
         return ForwardPrediction(
             folds_mean=folds,
