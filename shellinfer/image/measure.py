@@ -1,0 +1,167 @@
+"""Measure every capsule of a micrograph: outline, depression rim, dV/V and the fold count W."""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from ..errors import MeasurementError
+from .folds import count_folds
+from .io import read_pages
+from .outline import find_candidates, refine_outline
+from .rim import find_rim
+
+log = logging.getLogger(__name__)
+
+NAN = float("nan")
+
+
+def dv_over_v_cap(rim_radius, radius, rim_radius_sd=0.0, radius_sd=0.0):
+    """Volume change of an inverted spherical cap and its propagated sd (Quilliet 2012 sec. 3).
+
+    theta = asin(rho), rho = r_rim / R;  dV/V = (1 - cos theta)^2 (2 + cos theta) / 2;
+    d(dV/V)/d rho = 3 rho^3 / (2 sqrt(1 - rho^2));  sd(rho)^2 = (sd_r / R)^2 + (rho sd_R / R)^2.
+    Returns (theta, dV/V, sd); rho >= 1 (rim at the outline) gives theta = pi/2 and an infinite sd.
+    """
+    rho = rim_radius / radius
+    if not np.isfinite(rho) or rho <= 0:
+        return NAN, NAN, NAN
+    if rho >= 1.0:
+        return math.pi / 2, 1.0, math.inf
+    th = math.asin(rho)
+    c = math.cos(th)
+    dv = (1 - c) ** 2 * (2 + c) / 2
+    sd_rho = math.hypot(rim_radius_sd / radius, rho * radius_sd / radius)
+    return th, dv, 1.5 * rho ** 3 / math.sqrt(1 - rho * rho) * sd_rho
+
+
+@dataclass(frozen=True)
+class CapsuleMeasurement:
+    """One capsule of one page. Lengths in pixels; angles counter-clockwise from +x with y up.
+
+    status "ok" or "error" (then ``error`` says why). state: "spherical", "axisymmetric", "polygonal", or
+    "unknown" when the outline was measured but the depression could not be examined (e.g. a capsule cut
+    by the image border; ``error`` then carries that note).
+    """
+
+    file: str
+    page: int = 0
+    status: str = "ok"
+    error: str = ""
+    capsule_x_px: float = NAN
+    capsule_y_px: float = NAN
+    capsule_radius_px: float = NAN
+    capsule_radius_sd_px: float = NAN
+    near_border: bool = False
+    rim_x_px: float = NAN
+    rim_y_px: float = NAN
+    rim_radius_px: float = NAN
+    rim_radius_sd_px: float = NAN
+    rim_angle_rad: float = NAN
+    dv_over_v: float = NAN
+    dv_over_v_sd: float = NAN
+    folds: int | None = None
+    folds_sd: float = NAN
+    folds_confidence: float = NAN
+    state: str = ""
+    fold_angles_rad: tuple = field(default=())
+    rim_modulation: float = NAN  # rms of r(phi) - r0 (harmonics >= 2) relative to r0
+
+    _LENGTHS = ("capsule_x", "capsule_y", "capsule_radius", "capsule_radius_sd", "rim_x", "rim_y",
+                "rim_radius", "rim_radius_sd")
+
+    def to_row(self, pixel_size_um: float | None = None) -> dict:
+        """CSV row: every field (fold angles as a ';'-joined list), plus ``*_um`` lengths given a pixel size."""
+        row = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "fold_angles_rad":
+                v = ";".join(f"{a:.4f}" for a in v)
+            row[f.name] = v
+        if pixel_size_um is not None:
+            for name in self._LENGTHS:
+                row[f"{name}_um"] = getattr(self, f"{name}_px") * pixel_size_um
+        return row
+
+
+def _edge_width(fit) -> float:
+    return max(1.0, fit.rms)
+
+
+def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
+                  rng: np.random.Generator | None = None) -> list[CapsuleMeasurement]:
+    """Measure a grey image (2-D array). Raises MeasurementError when no capsule is found."""
+    img = np.asarray(img, np.float32)
+    if img.ndim != 2:
+        raise MeasurementError(f"{file}: expected a grey image, got shape {img.shape}")
+    rng = rng if rng is not None else np.random.default_rng(0)
+    span = float(np.percentile(img, 99.9) - np.percentile(img, 0.1))
+    if not span > 0:
+        raise MeasurementError(f"{file}{_pg(page)}: no capsule found (the image is uniform)")
+    cands, _, _ = find_candidates(img)
+    if not cands:
+        raise MeasurementError(f"{file}{_pg(page)}: no capsule found (no round object stands out of the background)")
+    H, W = img.shape
+    out = []
+    for cand in cands:
+        others = [o for o in cands if o is not cand]
+        fit = refine_outline(img, cand, others)
+        if fit is None:
+            out.append(CapsuleMeasurement(file, page, "error", "outline fit failed", cand.x, cand.y, cand.r,
+                                          near_border=cand.touches_border))
+            continue
+        edge_sd = 0.5 * _edge_width(fit)  # where on the blurred edge the silhouette is
+        r_sd = math.hypot(fit.r_sd, edge_sd)
+        near = bool(fit.x - fit.r < 2 or fit.y - fit.r < 2 or fit.x + fit.r > W - 3 or fit.y + fit.r > H - 3)
+        base = dict(file=file, page=page, capsule_x_px=fit.x, capsule_y_px=fit.y, capsule_radius_px=fit.r,
+                    capsule_radius_sd_px=r_sd, near_border=near)
+        rim = find_rim(img, fit.x, fit.y, fit.r, rng=rng, edge_px=_edge_width(fit))
+        if not rim.found:
+            if rim.coverage < 0.75 or "too small" in rim.reason:
+                out.append(CapsuleMeasurement(**base, state="unknown", error=rim.reason))
+            else:
+                out.append(CapsuleMeasurement(**base, state="spherical", rim_angle_rad=0.0, dv_over_v=0.0,
+                                              folds=0, folds_sd=NAN))
+            continue
+        th, dv, dv_sd = dv_over_v_cap(rim.radius_px, fit.r, rim.radius_sd_px, r_sd)
+        fc = count_folds(img, fit.x, fit.y, rim)
+        c = rim.curve
+        k = np.arange(len(c.coef_cos))
+        modulation = float(np.sqrt(np.sum((c.coef_cos[k >= 2] ** 2 + c.coef_sin[k >= 2] ** 2)) / 2) / rim.radius_px)
+        if fc.state == "polygonal":
+            # The inverted-cap volume is a model: a polygonal rim adds a model error of the size of its
+            # modulation (same derivative as the rim-radius error).
+            _, _, dv_mod = dv_over_v_cap(rim.radius_px, fit.r, modulation * rim.radius_px, 0.0)
+            dv_sd = math.hypot(dv_sd, dv_mod)
+        out.append(CapsuleMeasurement(
+            **base, rim_x_px=rim.x_px, rim_y_px=rim.y_px, rim_radius_px=rim.radius_px,
+            rim_radius_sd_px=rim.radius_sd_px, rim_angle_rad=th, dv_over_v=dv, dv_over_v_sd=dv_sd,
+            folds=fc.folds if fc.state == "polygonal" else 0, folds_sd=fc.folds_sd,
+            folds_confidence=fc.confidence, state=fc.state, fold_angles_rad=fc.angles_rad,
+            rim_modulation=modulation))
+    return out
+
+
+def _pg(page):
+    return f" (page {page + 1})" if page else ""
+
+
+def measure_image(path, *, pixel_size_um: float | None = None, seed: int = 0) -> list[CapsuleMeasurement]:
+    """Measure every capsule on every page of an image file (see docs/image.md).
+
+    ``pixel_size_um`` is accepted for symmetry with the CLI; lengths stay in pixels in the dataclass and
+    :meth:`CapsuleMeasurement.to_row` adds the micrometre columns. ``seed`` seeds the rim detector's
+    null paths (results do not depend on it beyond noise). Raises MeasurementError naming the file and
+    the reason for an unreadable or truncated file, a missing path, or a page without any capsule.
+    """
+    if pixel_size_um is not None and not (pixel_size_um > 0 and math.isfinite(pixel_size_um)):
+        raise MeasurementError(f"{path}: pixel size must be a positive number of micrometres, got {pixel_size_um}")
+    pages = read_pages(path)
+    rng = np.random.default_rng(seed)
+    out = []
+    for i, img in enumerate(pages):
+        out.extend(measure_array(img, file=str(path), page=i, rng=rng))
+    return out

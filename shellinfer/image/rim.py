@@ -1,0 +1,205 @@
+"""The depression's rim, seen face-on: a closed curve r(phi) inside the capsule outline.
+
+The capsule interior is resampled on a polar grid about the capsule centre (720 azimuths; radial bins of
+R / 256 or 1 px, whichever is larger, after an anti-alias blur). A rim shows as a radial feature
+whatever the imaging mode: a bright or dark line (the rounded ridge: n_z -> 1 there) or an intensity step
+(the inverted cap shaded differently from the sphere). The feature map is the larger of the scale-
+normalised first and second radial Gaussian derivatives (scales 1, 2, 3 bins), high-passed along r
+(slow shading trends removed) and expressed in units of its own robust scatter. Dynamic programming finds
+the closed path r(phi) of highest summed feature with bounded slope; radial fold ridges, being radial, barely
+register. The path counts as a rim only when it beats the best path through the same map with each
+azimuth's profile shifted at random (a null with the same statistics and no coherent curve).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from .fitting import FourierCurve, fit_fourier
+
+log = logging.getLogger(__name__)
+
+N_PHI = 720
+FOURIER_ORDER = 48
+
+
+@dataclass(frozen=True)
+class RimFit:
+    """Rim found about the capsule centre (cx, cy); phi counter-clockwise from +x with y up."""
+
+    found: bool
+    reason: str
+    score: float
+    null_score: float
+    coverage: float
+    phi: np.ndarray
+    r_px: np.ndarray  # NaN where no rim point
+    curve: FourierCurve | None
+    x_px: float = float("nan")
+    y_px: float = float("nan")
+    radius_px: float = float("nan")
+    radius_sd_px: float = float("nan")
+
+
+def polar_map(img, cx, cy, r_lo, r_hi, n_r, n_phi=N_PHI, blur=0.0):
+    """img sampled at (cx + r cos phi, cy - r sin phi): array (n_phi, n_r), NaN outside the image."""
+    import cv2
+
+    src = cv2.GaussianBlur(img, (0, 0), blur) if blur > 0.3 else img
+    phi = np.linspace(0, 2 * np.pi, n_phi, endpoint=False)
+    r = np.linspace(r_lo, r_hi, n_r)
+    xs = (cx + np.cos(phi)[:, None] * r[None, :]).astype(np.float32)
+    ys = (cy - np.sin(phi)[:, None] * r[None, :]).astype(np.float32)
+    P = cv2.remap(src, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+    return phi, r, P
+
+
+def sphere_profile(P: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """The smooth radial profile a featureless sphere would give, to be subtracted before rim search.
+
+    Any of the shading models seen face-on makes the intensity a smooth function of n_z = sqrt(1 - rho^2)
+    (matte: ~n_z, bright field: exp(-k tan^2), fluorescence: ~1/n_z), so the azimuthal median profile is
+    fitted with {1, n_z, n_z^2, n_z^3, 1/n_z} by iteratively reweighted least squares (Tukey weights), which
+    leaves narrow rim lines and steps as residuals.
+    """
+    nz = np.sqrt(np.clip(1.0 - rho ** 2, 1e-3, 1.0))
+    m = np.nanmedian(P, axis=0)
+    ok = np.isfinite(m)
+    if ok.sum() < 10:
+        return np.zeros(P.shape[1])
+    A = np.column_stack([np.ones_like(nz), nz, nz ** 2, nz ** 3, 1.0 / nz])
+    w = np.ones(ok.sum())
+    for _ in range(6):
+        c, *_ = np.linalg.lstsq(A[ok] * w[:, None], m[ok] * w, rcond=None)
+        res = m[ok] - A[ok] @ c
+        s = 1.4826 * np.median(np.abs(res)) + 1e-12
+        u = res / (4.685 * s)
+        w = np.where(np.abs(u) < 1, (1 - u ** 2) ** 2, 0.0)
+    return A @ c
+
+
+def feature_map(P: np.ndarray) -> np.ndarray:
+    """Radial-feature strength in robust-sigma units (see module docstring)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    valid = np.isfinite(P)
+    fill = np.where(valid, P, np.nanmedian(P) if valid.any() else 0.0)
+    # Along the rim (about 1.5 degrees), against noise; corners of W <= 30 (12 degree periods) survive.
+    Pa = gaussian_filter1d(fill, 3.0, axis=0, mode="wrap")
+    F = np.zeros_like(Pa)
+    for s in (1.5, 3.0):
+        d1 = np.abs(gaussian_filter1d(Pa, s, axis=1, order=1, mode="nearest")) * s
+        d2 = np.abs(gaussian_filter1d(Pa, s, axis=1, order=2, mode="nearest")) * s * s
+        F = np.maximum(F, np.maximum(d1, 1.2 * d2))
+    F = F - gaussian_filter1d(F, 8.0, axis=1, mode="nearest")
+    F[~valid] = 0.0
+    v = F[valid]
+    if v.size == 0:
+        return F
+    med = np.median(v)
+    sig = 1.4826 * np.median(np.abs(v - med)) + 1e-12
+    Z = (F - med) / sig
+    Z[~valid] = 0.0
+    return Z
+
+
+def best_path(Z: np.ndarray, kmax: int, penalty: float = 0.3):
+    """Closed path maximising sum Z[i, r_i] - penalty sum |r_{i+1} - r_i|, |r_{i+1} - r_i| <= kmax.
+
+    Closure is approximated by running over 1.5 turns and keeping the middle turn.
+    Returns (path bins (n_phi,), mean Z along it).
+    """
+    n, m = Z.shape
+    q = n // 4
+    order = np.concatenate([np.arange(n - q, n), np.arange(n), np.arange(q)])
+    shifts = np.arange(-kmax, kmax + 1)
+    cost = penalty * np.abs(shifts)
+    S = Z[order[0]].copy()
+    back = np.empty((len(order), m), np.int16)
+    back[0] = 0
+    pad = np.full(kmax, -np.inf)
+    for t in range(1, len(order)):
+        Sp = np.concatenate([pad, S, pad])
+        cand = np.stack([Sp[kmax + d: kmax + d + m] for d in shifts]) - cost[:, None]
+        j = np.argmax(cand, axis=0)
+        back[t] = shifts[j]
+        S = cand[j, np.arange(m)] + Z[order[t]]
+    path = np.empty(len(order), int)
+    path[-1] = int(np.argmax(S))
+    for t in range(len(order) - 1, 0, -1):
+        path[t - 1] = path[t] + back[t, path[t]]
+    mid = path[q:q + n]
+    return mid, float(np.mean(Z[np.arange(n), mid]))
+
+
+def _prominence(Z, path, half=6):
+    """Median over azimuths of Z on the path minus the larger Z ``half`` bins to either side:
+    a rim is a line or a step a few bins wide, smooth shading (a highlight's soft edge) is broad."""
+    n_r = Z.shape[1]
+    ia = np.arange(Z.shape[0])
+    side = np.maximum(Z[ia, np.clip(path - half, 0, n_r - 1)], Z[ia, np.clip(path + half, 0, n_r - 1)])
+    return float(np.median(Z[ia, path] - side))
+
+
+def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.Generator,
+             edge_px: float = 2.0) -> RimFit:
+    """Search the rim between 0.12 R and inside the outline band (R - max(0.08 R, 4 edge widths))."""
+    dr = max(1.0, R / 256.0)
+    r_lo = 0.12 * R
+    r_hi = R - max(0.08 * R, 4.0 * edge_px)
+    n_r = int((r_hi - r_lo) / dr) + 1
+    empty = RimFit(False, "", 0.0, 0.0, 0.0, np.zeros(0), np.zeros(0), None)
+    if n_r < 12:
+        return RimFit(False, "capsule too small to look for a depression", 0, 0, 0, empty.phi, empty.r_px, None)
+    phi, r, P = polar_map(img, cx, cy, r_lo, r_hi, n_r, blur=0.5 * dr if dr > 1 else 0.0)
+    coverage = float(np.mean(np.all(np.isfinite(P), axis=1)))
+    if coverage < 0.75:
+        return RimFit(False, "capsule cut by the image border: depression not measurable", 0, 0, coverage,
+                      phi, np.full(len(phi), np.nan), None)
+    Z = feature_map(P - sphere_profile(P, r / R))
+    arc = 2 * np.pi * r_hi / len(phi) / dr
+    kmax = int(np.ceil(2.0 * arc)) + 1
+    path, score = best_path(Z, kmax)
+    nulls, null_proms = [], []
+    for _ in range(3):
+        shift = rng.integers(0, n_r, size=len(phi))
+        idx = (np.arange(n_r)[None, :] + shift[:, None]) % n_r
+        Zs = np.take_along_axis(Z, idx, axis=1)
+        pth, sc = best_path(Zs, kmax)
+        nulls.append(sc)
+        null_proms.append(_prominence(Zs, pth))
+    null = float(np.mean(nulls))
+    null_prom = float(np.mean(null_proms))
+    prominence = _prominence(Z, path)
+    at_edge = np.mean((path <= 1) | (path >= n_r - 2))
+    log.debug("rim path score %.2f null %.2f prominence %.2f null %.2f", score, null, prominence, null_prom)
+    # A rim is coherent (its path scores well above the best incoherent path through the same map) and
+    # narrow (it stands out of its radial neighbourhood more than the null path does), and it is not
+    # pinned to the search limits (the outline's own edge band).
+    if not (score > 1.5 * null and score > null + 2.0 and prominence > null_prom + 1.5) or at_edge > 0.5:
+        why = "no rim: best closed path not above the incoherent null" if at_edge <= 0.5 else "no rim: path pinned to the search limits"
+        return RimFit(False, why, score, null, coverage, phi, np.full(len(phi), np.nan), None)
+    # Sub-bin position by a parabola through the feature at the path.
+    i = np.arange(len(phi))
+    j = np.clip(path, 1, n_r - 2)
+    a, b, c = Z[i, j - 1], Z[i, j], Z[i, j + 1]
+    den = a - 2 * b + c
+    off = np.where(den < 0, 0.5 * (a - c) / np.where(den < 0, den, -1), 0.0)
+    rr = r_lo + (j + np.clip(off, -1, 1)) * dr
+    # Points where the feature is weak (the path bridging a gap) carry no information.
+    rr = np.where(b > 2.0, rr, np.nan)
+    # Neighbouring azimuths share the anti-alias and along-rim smoothing.
+    corr = max(1.0, 2.0 * dr / (2 * np.pi * np.nanmean(rr) / len(phi)))
+    curve = fit_fourier(phi, rr, FOURIER_ORDER, corr_len=corr)
+    if curve is None:
+        return RimFit(False, "no rim: too few rim points", score, null, coverage, phi, rr, None)
+    r0 = float(curve.coef_cos[0])
+    # Statistical error of the mean radius, and half a radial bin for where on the feature the rim is.
+    r0_sd = float(np.hypot(curve.se_cos[0], 0.5 * dr))
+    x = cx + float(curve.coef_cos[1])
+    y = cy - float(curve.coef_sin[1])
+    rr = np.where(curve.inliers, rr, np.nan)
+    return RimFit(True, "", score, null, coverage, phi, rr, curve, x, y, r0, r0_sd)
