@@ -1,0 +1,58 @@
+"""Every example under examples/ runs and gives its documented (golden) numbers."""
+
+import importlib.util
+import os
+
+import numpy as np
+import pytest
+
+EXAMPLES = os.path.join(os.path.dirname(__file__), "..", "..", "examples")
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(name, os.path.join(EXAMPLES, f"{name}.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.__doc__ and "What it shows" in mod.__doc__
+    return mod
+
+
+def test_thickness_from_folds():
+    post = load("thickness_from_folds").main()
+    doc = post.to_json_dict()["parameters"]
+    # d/R ~ (0.94/9)^2 = 0.0109; d = (d/R) R with R = 40 um
+    assert 0.0100 < doc["d_over_r"]["median"] < 0.0125
+    assert 0.40 < doc["thickness_um"]["median"] < 0.50
+    assert doc["young_pa"]["identified"] is False and doc["poisson"]["identified"] is False
+
+
+def test_compare_nu_priors():
+    rows = load("compare_nu_priors").main()
+    assert len(rows) == 4
+    assert all(r["nu KL nats"] < 0.1 for r in rows)  # nu barely identified in either case
+    poly = [r for r in rows if r["observation"].startswith("polygonal")]
+    assert abs(np.log(poly[0]["d/R median"] / poly[1]["d/R median"])) < 0.05  # the prior hardly matters
+    axi = [r for r in rows if r["observation"].startswith("axisymmetric")]
+    assert axi[0]["d/R q05"] < axi[1]["d/R q05"]  # auxetic nu allows thinner axisymmetric shells
+
+
+def test_make_sample_micrograph(tmp_path):
+    pytest.importorskip("shellinfer.image.synthetic")
+    mod = load("make_sample_micrograph")
+    path, truth = mod.render(str(tmp_path / "cap.png"))
+    assert os.path.getsize(path) < 300_000
+    assert truth.folds == 9 and truth.state == "polygonal"
+    assert 0.55 < mod.dv_over_v(mod.RIM_ANGLE) < 0.65
+    bundled = os.path.join(EXAMPLES, "data", "capsule_polygonal.png")
+    assert os.path.exists(bundled) and os.path.getsize(bundled) < 300_000
+
+
+def test_analyse_micrograph(tmp_path):
+    import shellinfer.image as image_pkg
+
+    if not hasattr(image_pkg, "measure_image"):
+        pytest.skip("shellinfer.image.measure_image not available yet")
+    doc = load("analyse_micrograph").main(str(tmp_path / "out"), extra_args=("--walkers", "16", "--max-steps", "2000"))
+    m = doc["measurement"]
+    assert m["state"] == "polygonal" and abs(m["folds"] - 9) <= 1
+    assert doc["parameters"]["thickness_um"]["identified"]

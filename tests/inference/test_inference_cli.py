@@ -1,0 +1,156 @@
+"""`shellinfer infer` and `shellinfer analyse` end to end: files, report content, bad input -> exit 2."""
+
+import dataclasses
+import json
+import os
+
+import numpy as np
+import pytest
+
+from shellinfer.cli import main
+
+FAST = ["--walkers", "16", "--max-steps", "1500"]
+
+
+def test_infer_writes_summary_report_chain(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["infer", "--folds", "9", "--folds-sd", "0.5", "--dv-over-v", "0.6", "--dv-sd", "0.03",
+               "--radius-um", "40", "--radius-sd-um", "2", "--seed", "3", "--out", str(out)] + FAST)
+    assert rc == 0
+    doc = json.loads((out / "summary.json").read_text())
+    assert set(doc["parameters"]) == {"d_over_r", "poisson", "young_pa", "thickness_um"}
+    for name in ("d_over_r", "thickness_um"):
+        assert set(doc["parameters"][name]) >= {"median", "q05", "q16", "q84", "q95", "identified"}
+    assert doc["parameters"]["young_pa"] == {"identified": False, "reason": doc["parameters"]["young_pa"]["reason"]}
+    assert doc["seed"] == 3 and doc["forward_model"]["name"] == "laws"
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") >= 4
+    assert "Eur. Phys. J. E 35, 48 (2012)" in html and "Numerical deflation of beach balls" in html
+    import re
+
+    assert not re.search(r"(src|href)=['\"]?(https?:|file:|/)", html) and "<link" not in html  # self-contained
+    with np.load(out / "chain.npz") as z:
+        assert z["chain"].shape[1:] == (16, 3)
+    assert "thickness_um" in capsys.readouterr().out
+    # re-plot / resume from the saved chain
+    rc = main(["infer", "--folds", "9", "--folds-sd", "0.5", "--dv-over-v", "0.6", "--dv-sd", "0.03",
+               "--radius-um", "40", "--radius-sd-um", "2", "--seed", "3", "--resume", str(out / "chain.npz"),
+               "--no-report", "--out", str(tmp_path / "again")] + FAST)
+    assert rc == 0
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--folds", "-2"],
+        ["--folds", "8", "--folds-sd", "0"],
+        ["--folds", "8", "--dv-over-v", "0.5", "--dv-sd", "-0.1"],
+        ["--folds", "8", "--poisson-range", "-1.2", "0.5"],
+        ["--folds", "8", "--poisson-range", "0", "0.7"],
+        ["--folds", "8", "--pressure-pa", "100"],
+        ["--state", "spherical", "--folds", "6"],
+    ],
+)
+def test_bad_input_one_line_exit_2(argv, tmp_path, capsys):
+    rc = main(["infer", *argv, "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.startswith("shellinfer: ") and err.count("\n") == 1
+
+
+def test_tables_forward_fails_clearly_when_absent(tmp_path, capsys):
+    try:
+        from shellinfer.tables import load_table
+
+        load_table()
+        pytest.skip("a lookup table has shipped")
+    except Exception:
+        pass
+    rc = main(["infer", "--folds", "8", "--forward", "tables", "--out", str(tmp_path / "t")])
+    err = capsys.readouterr().err
+    assert rc == 1 and err.startswith("shellinfer: ") and "table" in err
+
+
+# ---- analyse ---------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class _Measured:
+    """A stand-in with the CapsuleMeasurement interface (issue 3), to test analyse's own logic."""
+
+    folds: int = 9
+    folds_sd: float = 0.5
+    dv_over_v: float = 0.6
+    dv_over_v_sd: float = 0.04
+    state: str = "polygonal"
+    capsule_radius_px: float = 80.0
+    capsule_radius_sd_px: float = 0.5
+    status: str = "ok"
+    error: str = ""
+
+    def to_row(self, pixel_size_um):
+        row = dataclasses.asdict(self)
+        row["capsule_radius_um"] = self.capsule_radius_px * pixel_size_um
+        row["capsule_radius_sd_um"] = self.capsule_radius_sd_px * pixel_size_um
+        return row
+
+
+def _png(path):
+    import cv2
+
+    img = np.zeros((64, 64), np.uint8)
+    cv2.circle(img, (32, 32), 20, 200, -1)
+    cv2.imwrite(str(path), img)
+    return path
+
+
+def test_analyse_with_a_measurement_double(tmp_path, monkeypatch):
+    import shellinfer.image as image_pkg
+
+    def write_overlay(image_path, measurements, out_png):
+        _png(out_png)
+
+    monkeypatch.setattr(image_pkg, "measure_image", lambda path, pixel_size_um=None: [_Measured()], raising=False)
+    monkeypatch.setattr(image_pkg, "write_overlay", write_overlay, raising=False)
+    img = _png(tmp_path / "cap.png")
+    out = tmp_path / "an"
+    rc = main(["analyse", str(img), "--pixel-size-um", "0.5", "--out", str(out)] + FAST)
+    assert rc == 0
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["measurement"]["folds"] == 9 and doc["measurement"]["capsule_radius_um"] == 40.0
+    assert doc["observation"]["radius_um"] == 40.0 and doc["observation"]["folds_sd"] == 0.5
+    t = doc["parameters"]["thickness_um"]
+    assert t["identified"] and t["median"] == pytest.approx(40 * doc["parameters"]["d_over_r"]["median"], rel=0.1)
+    assert "measurement overlay" in (out / "report.html").read_text()
+    # a command-line value overrides the measured one
+    rc = main(["analyse", str(img), "--pixel-size-um", "0.5", "--folds", "12", "--no-report", "--out", str(out)] + FAST)
+    assert rc == 0 and json.loads((out / "summary.json").read_text())["observation"]["folds"] == 12
+
+
+def test_analyse_unreadable_image_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"not an image at all")
+    rc = main(["analyse", str(bad), "--pixel-size-um", "0.5", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    import shellinfer.image as image_pkg
+
+    if not hasattr(image_pkg, "measure_image"):
+        assert rc == 1 and "image module" in err  # not built yet: a clear line, no traceback
+    else:
+        assert rc == 2 and err.startswith("shellinfer: ") and err.count("\n") == 1
+    rc = main(["analyse", str(tmp_path / "missing.png"), "--pixel-size-um", "0.5", "--out", str(tmp_path / "o")])
+    assert rc in (1, 2) and capsys.readouterr().err.startswith("shellinfer: ")
+
+
+def test_analyse_real_image_module(tmp_path):
+    image_pkg = pytest.importorskip("shellinfer.image")
+    if not hasattr(image_pkg, "measure_image"):
+        pytest.skip("shellinfer.image.measure_image not available yet")
+    sample = os.path.join(os.path.dirname(__file__), "..", "..", "examples", "data", "capsule_polygonal.png")
+    if not os.path.exists(sample):
+        pytest.skip("no bundled micrograph yet")
+    out = tmp_path / "real"
+    rc = main(["analyse", sample, "--pixel-size-um", "0.5", "--out", str(out)] + FAST)
+    assert rc == 0
+    doc = json.loads((out / "summary.json").read_text())
+    assert "measurement" in doc and doc["parameters"]["d_over_r"]["identified"]
