@@ -155,6 +155,11 @@ def run_info(args) -> int:
             v = store.read(spec).record.get("solver_version")
             versions[v] = versions.get(v, 0) + 1
         print(f"run store {store.root}: {len(done)} verified run(s); solver versions {versions or '-'}")
+        from ..tables import GridSpec
+
+        default = GridSpec().runs()
+        n_default = sum(store.is_done(s) for s in default)
+        print(f"  default grid (`shellinfer tables build` without grid options): {n_default}/{len(default)} runs done")
         fvks = sorted({s.fvk for s in done})
         for fvk in fvks:
             nus = sorted({(s.poisson, s.vertices) for s in done if s.fvk == fvk})
