@@ -97,6 +97,17 @@ def render_report(post, *, title="shellinfer report", measurement=None, overlay_
 
     parts.append("<h2>Inputs</h2>")
     rows = [[html.escape(k), html.escape(str(v))] for k, v in obs.to_dict().items() if v is not None]
+    eff = p.effective_priors
+    rows.append(["prior log10 d/R (uniform)", html.escape(f"[{eff.log10_d_over_r[0]:.3g}, {eff.log10_d_over_r[1]:.3g}]")])
+    rows.append(["prior nu (uniform)", html.escape(f"[{eff.poisson[0]:.3g}, {eff.poisson[1]:.3g}]")])
+    rows.append(["prior DeltaV/V (uniform)", html.escape(f"[{eff.dv_over_v[0]:.3g}, {eff.dv_over_v[1]:.3g}]")])
+    if obs.has_pressure:
+        rows.append(["prior log10 Y3D/Pa (uniform)", html.escape(f"[{eff.log10_young_pa[0]:.3g}, {eff.log10_young_pa[1]:.3g}]")])
+    rows.append(["prior restricted to gamma in", html.escape(f"[{eff.domain.fvk_min:g}, {eff.domain.fvk_max:g}]")])
+    ls = p.likelihood_settings
+    rows.append(["state misclassification rate", f"{ls.state_error:g}"])
+    if obs.has_pressure:
+        rows.append(["extra pressure model rel. sd", f"{ls.pressure_model_rel_sd:g}"])
     for k, v in (inputs or {}).items():
         rows.append([html.escape(str(k)), html.escape(str(v))])
     parts.append(_table(rows, ["input", "value"]))
@@ -124,7 +135,8 @@ def render_report(post, *, title="shellinfer report", measurement=None, overlay_
     parts.append(
         f"<p>How far the data moved nu from its prior: posterior sd / prior sd = {info['sd_ratio']:.2f}, "
         f"KL(posterior || prior) = {info['kl_nats']:.3f} nats (identified when &gt; 0.1). "
-        f"nu is only weakly identified by shapes; thresholds depend on it, the fold law does not.</p>"
+        + ("With the published laws W does not depend on nu; only the buckling thresholds do, so nu is "
+           "at best weakly identified by shapes.</p>" if p.forward.name == "laws" else "nu is at best weakly identified by shapes.</p>")
     )
     parts.append(_img(corner_figure(post), "corner plot"))
     parts.append(_img(poisson_figure(post), "nu prior and posterior"))
