@@ -65,7 +65,9 @@ def _evidence(z2: np.ndarray, n_eff: float) -> np.ndarray:
     for w in range(W_MIN, W_MAX + 1):
         if w > K:
             break
-        L[w] = sum(z2[m * w] / 2.0 - pen for m in range(1, N_HARM + 1) if m * w <= K)
+        # Nested models: the fundamental alone, then with its 2nd and 3rd harmonics; keep the best.
+        terms = np.cumsum([z2[m * w] / 2.0 - pen for m in range(1, N_HARM + 1) if m * w <= K])
+        L[w] = terms.max()
     return L
 
 
@@ -89,9 +91,28 @@ def _streak_profile(img, cx, cy, rim: RimFit):
     return np.nan_to_num(q - np.nanmean(q))
 
 
-def _corner_count(rim: RimFit) -> int | None:
-    from scipy.signal import find_peaks
+def find_peaks_circular(d: np.ndarray, prominence: float) -> int:
+    """Number of maxima of a periodic sequence standing ``prominence`` above the deeper of the minima
+    that separate them from their higher neighbours (the usual topographic prominence)."""
+    n = len(d)
+    i = np.arange(n)
+    is_max = (d >= np.roll(d, 1)) & (d > np.roll(d, -1))
+    count = 0
+    for j in i[is_max]:
+        higher = np.nonzero(d > d[j])[0]
+        if higher.size == 0:
+            count += 1
+            continue
+        fwd = (higher - j) % n
+        bwd = (j - higher) % n
+        a, b = int(fwd.min()), int(bwd.min())
+        left = d[(j - np.arange(b + 1)) % n].min()
+        right = d[(j + np.arange(a + 1)) % n].min()
+        count += d[j] - max(left, right) >= prominence
+    return int(count)
 
+
+def _corner_count(rim: RimFit) -> int | None:
     c = rim.curve
     dense = np.linspace(0, 2 * np.pi, 1440, endpoint=False)
     k = np.arange(len(c.coef_cos))
@@ -100,9 +121,7 @@ def _corner_count(rim: RimFit) -> int | None:
     span = d.max() - d.min()
     if span < 4 * c.sigma / np.sqrt(max(c.n_eff / (2 * len(k)), 1.0)):
         return None
-    tri = np.concatenate([d, d, d])
-    pk, _ = find_peaks(tri, prominence=0.3 * span)
-    return int(np.sum((pk >= len(d)) & (pk < 2 * len(d))))
+    return find_peaks_circular(d, 0.3 * span)
 
 
 def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit) -> FoldCount:
@@ -121,13 +140,23 @@ def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit) -> FoldCount
     z2_int[:3] = 0.0  # illumination gradients and tilt live in k <= 2
     L_int = _evidence(z2_int, n_eff)
 
-    L = L_rim + L_int
+    # A cue that sees nothing (no streaks in this imaging mode) is absent, not evidence against.
+    L = L_rim + np.clip(L_int, 0.0, None)
     ws = np.arange(W_MAX + 1)
     ok = np.isfinite(L)
+    # W is defined by the rim's corners (Quilliet 2012): a count the rim itself does not support at all
+    # (lighting or texture streaks only) is not a fold count.
+    L = np.where(L_rim > 0, L, -np.inf)
+    ok = np.isfinite(L)
+    if not ok.any():
+        best_rim = float(np.nanmax(np.where(np.isfinite(L_rim), L_rim, np.nan)))
+        return FoldCount("axisymmetric", None, float("nan"), float(1.0 / (1.0 + np.exp(min(best_rim, 50.0)))), (),
+                         best_rim, None, _corner_count(rim), None)
     best = int(ws[ok][np.argmax(L[ok])])
     Lmax = float(L[best])
-    cue_rim = int(ws[ok][np.argmax(L_rim[ok])]) if np.nanmax(L_rim[ok]) > EVIDENCE_MIN else None
-    cue_int = int(ws[ok][np.argmax(L_int[ok])]) if np.nanmax(L_int[ok]) > EVIDENCE_MIN else None
+    okf = np.isfinite(L_rim)
+    cue_rim = int(ws[okf][np.argmax(L_rim[okf])]) if np.nanmax(L_rim[okf]) > EVIDENCE_MIN else None
+    cue_int = int(ws[okf][np.argmax(L_int[okf])]) if np.nanmax(L_int[okf]) > EVIDENCE_MIN else None
     cue_cor = _corner_count(rim)
     if Lmax < EVIDENCE_MIN:
         return FoldCount("axisymmetric", None, float("nan"), float(1.0 / (1.0 + np.exp(Lmax))), (), Lmax,

@@ -71,7 +71,7 @@ def _check_tiff(data: bytes) -> str | None:
     pages = 0
     while ifd:
         if ifd in seen or ifd + 2 > n:
-            return "truncated or corrupt TIFF: directory offset outside the file"
+            return "truncated TIFF: directory offset outside the file"
         seen.add(ifd)
         (count,) = struct.unpack(bo + "H", data[ifd:ifd + 2])
         if ifd + 2 + 12 * count + 4 > n:

@@ -80,7 +80,8 @@ def fit_background(img: np.ndarray, degree: int = 3, n_iter: int = 8):
         if new.sum() < A.shape[1] * 4:
             break
         keep = new
-        coef, *_ = np.linalg.lstsq(A[keep], z[keep], rcond=None)
+        Ak = A[keep]
+        coef = np.linalg.solve(Ak.T @ Ak + 1e-9 * np.eye(A.shape[1]), Ak.T @ z[keep])
     bg_small = (A @ coef).reshape(h, w).astype(np.float32)
     bg = cv2.resize(bg_small, (W, H), interpolation=cv2.INTER_LINEAR)
     res = (img - bg)
@@ -147,7 +148,7 @@ def find_candidates(img: np.ndarray, *, min_radius_px: float = 8.0):
         if len(free) < 12:
             continue
         fit = fit_circle(free[:, 0], free[:, 1])
-        if fit is None or fit.r < min_r:
+        if fit is None or fit.r < min_r or fit.r > max(H, W):
             continue
         # Round objects only: the hull must fill most of its fitted circle (inside the image).
         yy, xx = np.ogrid[0:H, 0:W]

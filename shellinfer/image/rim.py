@@ -146,9 +146,9 @@ def _prominence(Z, path, half=6):
 
 def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.Generator,
              edge_px: float = 2.0) -> RimFit:
-    """Search the rim between 0.12 R and inside the outline band (R - max(0.08 R, 4 edge widths))."""
+    """Search the rim between 0.3 R and inside the outline band (R - max(0.08 R, 4 edge widths))."""
     dr = max(1.0, R / 256.0)
-    r_lo = 0.12 * R
+    r_lo = 0.3 * R
     r_hi = R - max(0.08 * R, 4.0 * edge_px)
     n_r = int((r_hi - r_lo) / dr) + 1
     empty = RimFit(False, "", 0.0, 0.0, 0.0, np.zeros(0), np.zeros(0), None)

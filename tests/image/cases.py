@@ -40,7 +40,8 @@ def single_case(seed: int, state: str, *, shading: str | None = None, size=(360,
     shp = random_shape(rng, state)
     shading = shading or SHADINGS[int(rng.integers(len(SHADINGS)))]
     H, W = size
-    r = float(rng.uniform(0.25, 0.42) * min(H, W))
+    # Capsules under ~40 % of the field: the background fit needs the rest (see docs/image.md).
+    r = float(rng.uniform(0.22, 0.36) * min(H, W))
     x = float(rng.uniform(r + 4, W - r - 4))
     y = float(rng.uniform(r + 4, H - r - 4))
     kw = {"light": random_light(rng)} if shading in ("lambert", "specular") else {}
