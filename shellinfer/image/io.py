@@ -114,7 +114,6 @@ def to_grey(img: np.ndarray) -> np.ndarray:
         return img[:, :, 0].astype(np.float32)
     if img.ndim == 3 and img.shape[2] >= 3:
         b, g, r = (img[:, :, i].astype(np.float32) for i in range(3))
-        # A single-channel fluorescence image stored as RGB: weight by channel contrast instead.
         return 0.114 * b + 0.587 * g + 0.299 * r
     raise MeasurementError(f"unsupported pixel layout {img.shape}")
 
