@@ -1,0 +1,166 @@
+"""Discrete Koiter bending energy on a midedge shape operator (SPEC 2).
+
+Per face f with vertices (v0, v1, v2), edge basis e1 = v1 - v0, e2 = v2 - v0, the normal
+field interpolating the midedge normals n_i (edge opposite v_i, n_i = normalised mean of
+the two face normals) is n(lambda) = sum_i n_i (1 - 2 lambda_i). Its second fundamental form
+b_jk = -dn(e_j) . e_k is linear in the three hinge scalars
+    s_i = n_i . (v_i - v_{i+1}) = h_i sin(theta_i / 2)
+(h_i the height of v_i over edge i, theta_i the dihedral angle):
+    (b11, b22, b12) = B s,   B = 2 [[1, 1, 0], [1, 0, 1], [1, 0, 0]].
+With M = a0^-1 (b - b0) (change of the shape operator against the rest mesh) the Koiter
+bending energy of the face is
+    E_f = A0_f kappa / 2 [ (tr M)^2 - 2 (1 - nu) det M ]
+        = A0_f kappa / 2 [ nu (tr M)^2 + (1 - nu) tr M^2 ]  = 1/2 ds^T K_f ds,
+    K_f = B^T [A0_f kappa (nu t t^T + (1 - nu) S)] B,   ds = s - s_rest.
+On a rest sphere of radius R this equals the paper's 1/2 kappa (c - c0*)^2 + gamma_eff
+(c0* = (1 + nu)/R, gamma_eff = (1 - nu^2) kappa / 2R^2) plus the Gauss-Bonnet constant
+-kappa (1 - nu) K: SPEC 2. Unlike dihedral-hinge energies it keeps the bending Poisson ratio
+nu, and the rest mesh is exactly force-free (ds = 0). Same construction as the midedge
+"average" formulation of the libshell library (Chen et al. 2018), written independently.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:  # compiled per-element kernels (~20x faster than the vectorised numpy fallback)
+    import numba
+
+    from ._midedge_numba import midedge_s_derivatives
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - numba missing
+    from ._midedge_generated import midedge_s_derivatives
+
+    HAVE_NUMBA = False
+
+_B = 2.0 * np.array([[1.0, 1.0, 0.0], [1.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+# For local edge i: slots of (x, p, q, y) in the 6-vertex face stencil (v0, v1, v2, y0, y1, y2).
+_SLOTS = np.array([[i, (i + 1) % 3, (i + 2) % 3, 3 + i] for i in range(3)])
+_DOF = (3 * _SLOTS[:, :, None] + np.arange(3)).reshape(3, 12)  # (3 edges, 12) into the 18 local DOFs
+
+
+def stiffness(t, S, area0, poisson, bending_modulus=1.0):
+    """K_f of the module docstring, (F, 3, 3) in hinge-scalar space."""
+    Cb = (area0 * bending_modulus)[:, None, None] * (
+        poisson * np.einsum("fa,fb->fab", t, t) + (1.0 - poisson) * S)
+    return np.einsum("ai,fab,bj->fij", _B, Cb, _B)
+
+
+def _stacked(x, stencil):
+    """(3F, 12) coordinates [x, p, q, y] for every (face, local edge), face-major."""
+    F = len(stencil)
+    idx = stencil[:, _SLOTS]  # (F, 3, 4)
+    return x[idx].reshape(F * 3, 12)
+
+
+def hinge_scalars(x, stencil):
+    """s (F, 3) without derivatives (cheap path for energies)."""
+    X = _stacked(x, stencil)
+    xv, p, q, y = X[:, 0:3], X[:, 3:6], X[:, 6:9], X[:, 9:12]
+    nf = np.cross(p - xv, q - xv)
+    ng = np.cross(q - y, p - y)
+    nf /= np.linalg.norm(nf, axis=1, keepdims=True)
+    ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+    s = np.einsum("ij,ij->i", ng, xv - p) / np.linalg.norm(nf + ng, axis=1)
+    return s.reshape(len(stencil), 3)
+
+
+def energy(x, stencil, s0, K):
+    ds = hinge_scalars(x, stencil) - s0
+    return 0.5 * float(np.einsum("fa,fab,fb->", ds, K, ds))
+
+
+if HAVE_NUMBA:
+    @numba.njit(cache=True, nogil=True)
+    def _assemble_faces(K, sigma, gs, hs, dofmap, gauss_newton_only):
+        """H_f = G^T K G + sum_i sigma_i h_i (per face, 18 x 18); gradient G^T sigma."""
+        F = K.shape[0]
+        H = np.zeros((F, 18, 18))
+        g = np.zeros((F, 18))
+        G = np.zeros((3, 18))
+        KG = np.zeros((3, 18))
+        for f in range(F):
+            G[:, :] = 0.0
+            for i in range(3):
+                for a in range(12):
+                    G[i, dofmap[i, a]] = gs[3 * f + i, a]
+            for i in range(3):
+                for a in range(18):
+                    acc = 0.0
+                    for j in range(3):
+                        acc += K[f, i, j] * G[j, a]
+                    KG[i, a] = acc
+            for a in range(18):
+                acc = 0.0
+                for i in range(3):
+                    acc += sigma[f, i] * G[i, a]
+                g[f, a] = acc
+                for b in range(a, 18):
+                    acc = 0.0
+                    for i in range(3):
+                        acc += G[i, a] * KG[i, b]
+                    H[f, a, b] = acc
+            if not gauss_newton_only:
+                for i in range(3):
+                    si = sigma[f, i]
+                    for a in range(12):
+                        da = dofmap[i, a]
+                        for b in range(12):
+                            db = dofmap[i, b]
+                            if db >= da:
+                                H[f, da, db] += si * hs[3 * f + i, a, b]
+            for a in range(18):
+                for b in range(a + 1, 18):
+                    H[f, b, a] = H[f, a, b]
+        return g, H
+
+
+def energy_grad_hess(x, stencil, s0, K, *, hessian=True):
+    """(E, local gradient (F, 18), local Hessian (F, 18, 18) or None) over the 6-vertex stencil."""
+    F = len(stencil)
+    s, gs, hs = midedge_s_derivatives(_stacked(x, stencil))
+    ds = s.reshape(F, 3) - s0
+    sigma = np.einsum("fab,fb->fa", K, ds)
+    E = 0.5 * float(np.einsum("fa,fa->", ds, sigma))
+    if HAVE_NUMBA and hessian:
+        g, H = _assemble_faces(K, sigma, gs, hs, _DOF, False)
+        return E, g, H
+    G = np.zeros((F, 3, 18))
+    gs = gs.reshape(F, 3, 12)
+    for i in range(3):
+        G[:, i, _DOF[i]] = gs[:, i]
+    g = np.einsum("fa,fai->fi", sigma, G)
+    if not hessian:
+        return E, g, None
+    H = np.einsum("fai,fab,fbj->fij", G, K, G)
+    hs = hs.reshape(F, 3, 12, 12) * sigma[:, :, None, None]
+    for i in range(3):
+        H[:, _DOF[i][:, None], _DOF[i][None, :]] += hs[:, i]
+    return E, g, H
+
+
+def gauss_newton_hessian(x, stencil, K):
+    F = len(stencil)
+    _, gs, hs = midedge_s_derivatives(_stacked(x, stencil))
+    if HAVE_NUMBA:
+        return _assemble_faces(K, np.zeros((F, 3)), gs, hs, _DOF, True)[1]
+    G = np.zeros((F, 3, 18))
+    gs = gs.reshape(F, 3, 12)
+    for i in range(3):
+        G[:, i, _DOF[i]] = gs[:, i]
+    return np.einsum("fai,fab,fbj->fij", G, K, G)
+
+
+def mean_curvature(x, stencil, faces):
+    """Per-face c = -tr(a^-1 b) on the current metric (c = 2/R on a sphere), for reporting."""
+    s = hinge_scalars(x, stencil)
+    b = s @ _B.T  # (b11, b22, b12)
+    e1 = x[faces[:, 1]] - x[faces[:, 0]]
+    e2 = x[faces[:, 2]] - x[faces[:, 0]]
+    a11 = np.einsum("ij,ij->i", e1, e1)
+    a22 = np.einsum("ij,ij->i", e2, e2)
+    a12 = np.einsum("ij,ij->i", e1, e2)
+    det = a11 * a22 - a12**2
+    tr = (a22 * b[:, 0] + a11 * b[:, 1] - 2.0 * a12 * b[:, 2]) / det
+    return -tr

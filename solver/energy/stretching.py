@@ -1,0 +1,73 @@
+"""Hookean in-plane energy on constant-strain triangles (SPEC 2; paper eq. "Elastic energy").
+
+Per face, with Green strain eps = 1/2 a0^-1 (a - a0) against the rest triangle,
+    E_f = A0_f * Y2D / (2 (1 + nu)) [ tr(eps^2) + nu / (1 - nu) (tr eps)^2 ]
+        = 1/2 delta^T C_f delta,   delta = (a11, a22, a12) - rest,
+    C_f = A0_f Y2D / (4 (1 + nu)) [ S + nu / (1 - nu) t t^T ]   (see quadform.py).
+This reproduces Y2D and nu exactly for any triangle shape (a spring network does not).
+a11 = e1.e1, a22 = e2.e2, a12 = e1.e2 with e1 = x1 - x0, e2 = x2 - x0 are quadratic in
+positions, so the Hessian is J^T C J + sum_k (C delta)_k d2a_k with constant d2a_k: the
+second term is the membrane stress stiffness that drives buckling.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Constant second derivatives of (a11, a22, a12) w.r.t. the 9 face coordinates.
+_D1 = np.array([-1.0, 1.0, 0.0])
+_D2 = np.array([-1.0, 0.0, 1.0])
+_I3 = np.eye(3)
+_HA = np.stack([
+    2.0 * np.kron(np.outer(_D1, _D1), _I3),
+    2.0 * np.kron(np.outer(_D2, _D2), _I3),
+    np.kron(np.outer(_D1, _D2) + np.outer(_D2, _D1), _I3),
+])  # (3, 9, 9)
+
+
+def stiffness(t: np.ndarray, S: np.ndarray, area0: np.ndarray, stretch_modulus: float, poisson: float) -> np.ndarray:
+    """C_f of the module docstring, (F, 3, 3)."""
+    pre = area0 * stretch_modulus / (4.0 * (1.0 + poisson))
+    return pre[:, None, None] * (S + poisson / (1.0 - poisson) * np.einsum("fa,fb->fab", t, t))
+
+
+def metric(x: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """alpha = (a11, a22, a12) (F, 3) and its Jacobian (F, 3, 9) w.r.t. (x0, x1, x2)."""
+    x0, x1, x2 = x[faces[:, 0]], x[faces[:, 1]], x[faces[:, 2]]
+    e1, e2 = x1 - x0, x2 - x0
+    alpha = np.stack([np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e2, e2), np.einsum("ij,ij->i", e1, e2)], 1)
+    J = np.zeros((len(faces), 3, 9))
+    J[:, 0, 0:3] = -2.0 * e1
+    J[:, 0, 3:6] = 2.0 * e1
+    J[:, 1, 0:3] = -2.0 * e2
+    J[:, 1, 6:9] = 2.0 * e2
+    J[:, 2, 0:3] = -(e1 + e2)
+    J[:, 2, 3:6] = e2
+    J[:, 2, 6:9] = e1
+    return alpha, J
+
+
+def energy(x, faces, alpha0, C):
+    """Total in-plane energy (units of kappa)."""
+    alpha, _ = metric(x, faces)
+    d = alpha - alpha0
+    return 0.5 * float(np.einsum("fa,fab,fb->", d, C, d))
+
+
+def energy_grad_hess(x, faces, alpha0, C, *, hessian=True):
+    """(E, local gradient (F, 9), local Hessian (F, 9, 9) or None)."""
+    alpha, J = metric(x, faces)
+    d = alpha - alpha0
+    sigma = np.einsum("fab,fb->fa", C, d)
+    E = 0.5 * float(np.einsum("fa,fa->", d, sigma))
+    g = np.einsum("fa,fai->fi", sigma, J)
+    if not hessian:
+        return E, g, None
+    H = np.einsum("fai,fab,fbj->fij", J, C, J) + np.einsum("fa,aij->fij", sigma, _HA)
+    return E, g, H
+
+
+def gauss_newton_hessian(x, faces, C):
+    """PSD part J^T C J (no stress stiffness), a safe preconditioner."""
+    _, J = metric(x, faces)
+    return np.einsum("fai,fab,fbj->fij", J, C, J)

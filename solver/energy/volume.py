@@ -1,0 +1,40 @@
+"""Enclosed volume V = 1/6 sum_f x0 . (x1 x x2) and its exact derivatives.
+
+dV/dx0 = (x1 x x2)/6 (cyclically); d2V/dx_i dx_j = -[x_k]_x / 6 for (i, j, k) cyclic,
+with [v]_x the cross-product matrix.
+"""
+
+import numpy as np
+
+
+def volume(x, faces):
+    return float(np.einsum("ij,ij->", x[faces[:, 0]], np.cross(x[faces[:, 1]], x[faces[:, 2]])) / 6.0)
+
+
+def _skew(v):
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+def volume_grad_hess(x, faces, *, hessian=True):
+    """(V, local gradient (F, 9), local Hessian (F, 9, 9) or None)."""
+    p = [x[faces[:, i]] for i in range(3)]
+    g = np.concatenate([np.cross(p[1], p[2]), np.cross(p[2], p[0]), np.cross(p[0], p[1])], axis=1) / 6.0
+    V = float(np.einsum("ij,ij->", p[0], g[:, 0:3]))
+    if not hessian:
+        return V, g, None
+    H = np.zeros((len(faces), 9, 9))
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        B = -_skew(p[k]) / 6.0
+        H[:, 3 * i:3 * i + 3, 3 * j:3 * j + 3] = B
+        H[:, 3 * j:3 * j + 3, 3 * i:3 * i + 3] = np.swapaxes(B, 1, 2)
+    return V, g, H
+
+
+def assemble_gradient(g_local, faces, n_vertices):
+    """Sum a per-face (F, 9) gradient into a (3N,) vector."""
+    dof = (3 * faces[:, :, None] + np.arange(3)).reshape(len(faces), 9)
+    return np.bincount(dof.ravel(), weights=g_local.ravel(), minlength=3 * n_vertices)

@@ -1,0 +1,166 @@
+"""Sparse symmetric-indefinite solves of the bordered (KKT) system of a Newton step.
+
+At imposed volume the Newton step solves
+    [ A + mu I   gV ] [dx]   [ -r ]
+    [ gV^T       0  ] [ m] = [ -c ]
+with A = H_E - lambda H_V the exact Hessian of the Lagrangian. A is indefinite on stable
+states after buckling (the volume constraint stabilises them), so the whole bordered matrix
+is factorised by a symmetric-indefinite sparse LDL^T with pivoting: MKL PARDISO (pypardiso,
+mtype -2). By Sylvester's law of inertia its number of negative pivots is
+1 + the number of negative eigenvalues of A on the constraint's tangent space: exactly 1 on
+a stable equilibrium, more on a saddle. Without pypardiso, scipy's SuperLU solves the same
+system (slower) and reports no inertia (None); stability is then checked by LOBPCG.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+
+import numpy as np
+import scipy.sparse as sp
+
+log = logging.getLogger(__name__)
+
+try:  # optional fast path (MKL)
+    import pypardiso
+
+    HAVE_PARDISO = True
+except ImportError:  # pragma: no cover - depends on the install
+    HAVE_PARDISO = False
+
+
+def backend_name(prefer: str = "auto") -> str:
+    if prefer == "scipy" or not HAVE_PARDISO:
+        return "scipy-superlu"
+    return "mkl-pardiso"
+
+
+class BorderedPattern:
+    """Fixed upper-triangular CSR pattern of the bordered matrix, from the (symmetric,
+    CSC) Hessian pattern; ``assemble`` only fills data."""
+
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray, pinned: np.ndarray):
+        n = len(indptr) - 1
+        self.n = n
+        self.pinned = np.asarray(pinned, dtype=np.int64)
+        # Symmetric pattern: CSC arrays read as CSR give the same matrix. Row i = column i.
+        row = np.repeat(np.arange(n), np.diff(indptr))
+        upper = indices >= row
+        self.h_src = np.nonzero(upper)[0]           # entries of A.data kept (upper part)
+        counts = np.bincount(row[upper], minlength=n) + 1  # + border column n
+        k_indptr = np.zeros(n + 2, dtype=np.int64)
+        k_indptr[1:n + 1] = np.cumsum(counts)
+        k_indptr[n + 1] = k_indptr[n] + 1            # row n: only (n, n)
+        nnz = int(k_indptr[-1])
+        k_indices = np.empty(nnz, dtype=np.int32)
+        # Position of each kept entry: its row's start + its rank within the row.
+        r_up = row[upper]
+        rank = np.arange(len(r_up)) - np.searchsorted(r_up, r_up)
+        self.h_dst = k_indptr[r_up] + rank
+        k_indices[self.h_dst] = indices[upper]
+        self.border_dst = k_indptr[1:n + 1] - 1
+        k_indices[self.border_dst] = n
+        k_indices[nnz - 1] = n
+        diag = np.nonzero(indices[upper] == r_up)[0]
+        if len(diag) != n:
+            raise ValueError("Hessian pattern lacks diagonal entries")
+        self.diag_dst = self.h_dst[diag]
+        # Pinned DOFs (gauge fix for the rigid motions) become decoupled unit rows/columns.
+        is_pin = np.zeros(n, dtype=bool)
+        is_pin[self.pinned] = True
+        self.pin_entries = np.nonzero(is_pin[r_up] | is_pin[indices[upper]])[0]
+        self.pin_diag = self.h_dst[diag][self.pinned]
+        self.indptr = k_indptr.astype(np.int32)
+        self.indices = k_indices
+
+    def assemble_upper(self, a_data: np.ndarray, g: np.ndarray, mu: float) -> sp.csr_matrix:
+        data = np.zeros(len(self.indices))
+        data[self.h_dst] = a_data[self.h_src]
+        data[self.diag_dst] += mu
+        data[self.h_dst[self.pin_entries]] = 0.0
+        data[self.pin_diag] = self.pin_value
+        data[self.border_dst] = g
+        data[self.border_dst[self.pinned]] = 0.0
+        # (n, n) stays an explicit structural zero; PARDISO needs the diagonal present.
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n + 1, self.n + 1))
+
+
+BorderedPattern.pin_value = 1.0
+
+
+class KKTSolver:
+    """Factorise-and-solve the bordered system; one instance per mesh (pattern reuse)."""
+
+    def __init__(self, pattern: BorderedPattern, backend: str = "auto"):
+        self.pattern = pattern
+        self.backend = backend_name(backend)
+        self.factorizations = 0
+        self.seconds = 0.0
+        self._pardiso = None
+        if self.backend == "mkl-pardiso":
+            ps = pypardiso.PyPardisoSolver(mtype=-2)
+            ps.set_iparm(11, 1)  # symmetric scaling and weighted matching: saddle-point systems
+            ps.set_iparm(13, 1)
+            ps.set_iparm(8, 4)   # iterative refinement steps
+            ps.set_statistical_info_off()
+            self._pardiso = ps
+
+    def factor(self, a_data: np.ndarray, g: np.ndarray, mu: float):
+        """Returns (solve, n_negative); n_negative is None without PARDISO. The right-hand
+        side's pinned entries must be zero (they are returned as zero)."""
+        t0 = time.perf_counter()
+        self.factorizations += 1
+        K = self.pattern.assemble_upper(a_data, g, mu)
+        try:
+            if self._pardiso is not None:
+                ps = self._pardiso
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    ps.factorize(K)
+                n_neg = int(ps.iparm[22])
+
+                def solve(b, _K=K, _ps=ps):
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        return _ps.solve(_K, b)
+
+                return solve, n_neg
+            from scipy.sparse.linalg import splu
+
+            full = (K + sp.triu(K, 1).T).tocsc()
+            lu = splu(full, permc_spec="COLAMD")
+            return lu.solve, None
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+
+def rigid_modes(x: np.ndarray) -> np.ndarray:
+    """(3N, 6) orthonormal basis of infinitesimal translations and rotations at x."""
+    c = x - x.mean(axis=0)
+    n = len(x)
+    B = np.zeros((3 * n, 6))
+    for k in range(3):
+        B[k::3, k] = 1.0
+    for k, axis in enumerate(np.eye(3)):
+        B[:, 3 + k] = np.cross(axis, c).ravel()
+    q, _ = np.linalg.qr(B)
+    return q
+
+
+def lowest_projected_eigenpair(A, constraints, precondition, rng, v0=None, tol=None, maxiter=80):
+    """Smallest eigenvalue/vector of A on {C^T v = 0} by LOBPCG. ``precondition(v)`` should
+    approximate the inverse of A on that space and be positive definite there (a bordered
+    solve of A + mu I with mu large enough, or a Gauss-Newton Cholesky)."""
+    from scipy.sparse.linalg import LinearOperator, lobpcg
+
+    n = A.shape[0]
+    M = LinearOperator((n, n), matvec=lambda v: precondition(np.asarray(v).ravel()), dtype=float)
+    X = rng.standard_normal((n, 2)) if v0 is None else np.column_stack([v0, rng.standard_normal(n)])
+    Y, _ = np.linalg.qr(constraints)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        w, v = lobpcg(A, X, M=M, Y=Y, largest=False, tol=tol, maxiter=maxiter)
+    i = int(np.argmin(w))
+    return float(w[i]), v[:, i]

@@ -1,0 +1,145 @@
+"""Reference (rest) geometry: a triangulated sphere of radius R = 1, frozen once.
+
+The rest mesh is an icosphere (trimesh): 10 * 4^k + 2 vertices. Every energy is
+measured against this mesh, so the rest sphere is exactly stress-free (SPEC 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+ICOSPHERE_VERTICES = tuple(10 * 4**k + 2 for k in range(8))  # 12, 42, ..., 163842
+
+
+def icosphere_subdivisions(vertices: int) -> int:
+    """Subdivision level of the icosphere whose vertex count is nearest to ``vertices`` (log scale)."""
+    if vertices < 12:
+        raise ValueError(f"a sphere mesh needs at least 12 vertices, got {vertices}")
+    counts = np.array(ICOSPHERE_VERTICES[:8], dtype=float)
+    return int(np.argmin(np.abs(np.log(counts) - np.log(vertices))))
+
+
+def default_vertices(fvk: float) -> int:
+    """Mesh from fvk: the elastic length R fvk^(-1/4) must span >= ~2.5 edges.
+
+    10,242 vertices (edge 0.038 R) up to fvk ~ 1e5, 40,962 (edge 0.019 R) beyond.
+    """
+    return 10242 if fvk <= 1.2e5 else 40962
+
+
+def icosphere(vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit icosphere with outward (counter-clockwise) faces: (positions (N,3), faces (F,3))."""
+    import trimesh
+
+    mesh = trimesh.creation.icosphere(subdivisions=icosphere_subdivisions(vertices), radius=1.0)
+    x = np.asarray(mesh.vertices, dtype=float)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    # Orientation check: signed volume must be positive with outward normals.
+    if np.einsum("ij,ij->i", x[f[:, 0]], np.cross(x[f[:, 1]], x[f[:, 2]])).sum() < 0:
+        f = f[:, ::-1].copy()
+    return x, f
+
+
+def _opposite_vertices(faces: np.ndarray) -> np.ndarray:
+    """For each face f and local vertex i, the vertex of the neighbour face across the edge
+    opposite i, i.e. across edge (v[i+1], v[i+2]). Closed manifold meshes only."""
+    F = len(faces)
+    # Directed half-edge (a -> b) of face f, local i (opposite vertex of the edge).
+    a = np.concatenate([faces[:, (i + 1) % 3] for i in range(3)])
+    b = np.concatenate([faces[:, (i + 2) % 3] for i in range(3)])
+    opp = np.concatenate([faces[:, i] for i in range(3)])
+    n = faces.max() + 1
+    key = a * n + b
+    rkey = b * n + a
+    order = np.argsort(key)
+    pos = np.searchsorted(key[order], rkey)
+    if np.any(pos >= len(key)) or np.any(key[order][np.minimum(pos, len(key) - 1)] != rkey):
+        raise ValueError("mesh is not a closed, consistently oriented manifold")
+    y = opp[order[pos]]
+    return y.reshape(3, F).T.copy()
+
+
+@dataclass(frozen=True, eq=False)
+class ReferenceGeometry:
+    """Frozen rest geometry and the connectivity every energy needs.
+
+    Attributes
+    ----------
+    x0 : (N, 3) rest positions on the unit sphere.
+    faces : (F, 3) outward-oriented triangles.
+    opposite : (F, 3) vertex across the edge opposite local vertex i (bending stencil).
+    stencil : (F, 6) = faces | opposite: the 6 vertices a face's bending energy depends on.
+    edges : (E, 2) unique undirected edges.
+    """
+
+    x0: np.ndarray
+    faces: np.ndarray
+    opposite: np.ndarray
+    stencil: np.ndarray
+    edges: np.ndarray
+    # Fixed sparse pattern of the Hessian (union of the 6-vertex face stencils), CSC.
+    hess_indptr: np.ndarray = field(repr=False)
+    hess_indices: np.ndarray = field(repr=False)
+    hess_scatter: np.ndarray = field(repr=False)  # (F*18*18,) position of each element entry in data
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.x0)
+
+    @property
+    def n_dof(self) -> int:
+        return 3 * len(self.x0)
+
+    @property
+    def mean_edge_length(self) -> float:
+        d = self.x0[self.edges[:, 0]] - self.x0[self.edges[:, 1]]
+        return float(np.linalg.norm(d, axis=1).mean())
+
+    def vertex_areas(self, x: np.ndarray | None = None) -> np.ndarray:
+        """Barycentric vertex areas (1/3 of adjacent faces), for force densities."""
+        x = self.x0 if x is None else x
+        f = self.faces
+        area = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+        return np.bincount(f.ravel(), weights=np.repeat(area / 3.0, 3), minlength=len(x))
+
+
+def build_reference(vertices: int) -> ReferenceGeometry:
+    """Icosphere with the nearest available vertex count, and its Hessian pattern."""
+    x0, faces = icosphere(vertices)
+    opposite = _opposite_vertices(faces)
+    stencil = np.hstack([faces, opposite])
+    e = np.sort(np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    edges = np.unique(e, axis=0)
+    dof = (3 * stencil[:, :, None] + np.arange(3)[None, None, :]).reshape(len(faces), 18)
+    rows = np.repeat(dof, 18, axis=1).ravel()
+    cols = np.tile(dof, (1, 18)).ravel()
+    n = 3 * len(x0)
+    key = cols.astype(np.int64) * n + rows  # CSC order: by column, then row
+    uniq, scatter = np.unique(key, return_inverse=True)
+    ucol = uniq // n
+    urow = uniq % n
+    indptr = np.searchsorted(ucol, np.arange(n + 1)).astype(np.int64)
+    return ReferenceGeometry(
+        x0=x0, faces=faces, opposite=opposite, stencil=stencil, edges=edges,
+        hess_indptr=indptr, hess_indices=urow.astype(np.int64), hess_scatter=scatter.astype(np.int64),
+    )
+
+
+def gauge_dofs(x0: np.ndarray) -> np.ndarray:
+    """Six DOFs whose fixing removes the rigid motions (a gauge choice, not a load):
+    all of vertex a (north pole), x and y of vertex b (south pole), y of vertex c (on the
+    equator, largest x). Equilibria and their stability are those of the free shell."""
+    a = int(np.argmax(x0[:, 2]))
+    b = int(np.argmin(x0[:, 2]))
+    c = int(np.argmax(x0[:, 0] - 10.0 * np.abs(x0[:, 2])))
+    return np.array([3 * a, 3 * a + 1, 3 * a + 2, 3 * b, 3 * b + 1, 3 * c + 1], dtype=np.int64)
+
+
+def perturb(x: np.ndarray, amplitude: float, rng: np.random.Generator) -> np.ndarray:
+    """Seeded symmetry-breaking perturbation: independent radial displacements of each vertex,
+    uniform in [-amplitude, amplitude] (in units of R), applied to the initial (not the rest)
+    positions. Mimics the small imperfections of real shells; the rest mesh stays a sphere."""
+    r = np.linalg.norm(x, axis=1, keepdims=True)
+    return x * (1.0 + amplitude * rng.uniform(-1.0, 1.0, size=(len(x), 1)) / r)

@@ -1,0 +1,125 @@
+"""The discrete shell: rest geometry + material + precomputed per-face stiffnesses.
+
+Total energy E(x) = E_stretch(x) + E_bend(x) (both relative to the rest icosphere; SPEC 2)
+and the enclosed volume V(x). Values, gradients (3N,) and sparse Hessians over the fixed
+pattern of ReferenceGeometry, assembled with one bincount per call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .energy import bending, stretching, volume
+from .energy.quadform import rest_metric, trace_vectors
+from .material import Material
+from .mesh import ReferenceGeometry, build_reference
+
+# Local 9 face DOFs (v0, v1, v2) are the first 9 of the 18 stencil DOFs.
+_FACE_IN_STENCIL = np.arange(9)
+
+
+@dataclass(frozen=True, eq=False)
+class ShellModel:
+    geometry: ReferenceGeometry
+    material: Material
+    alpha0: np.ndarray      # (F, 3) rest (a11, a22, a12)
+    area0: np.ndarray       # (F,) rest face areas
+    C_stretch: np.ndarray   # (F, 3, 3)
+    s0: np.ndarray          # (F, 3) rest hinge scalars
+    K_bend: np.ndarray      # (F, 3, 3)
+    volume0: float
+
+    @property
+    def n_dof(self) -> int:
+        return self.geometry.n_dof
+
+    # -- energies ---------------------------------------------------------------
+    def energy_terms(self, x: np.ndarray) -> dict:
+        """Energies in units of kappa: stretch, Koiter bending (the minimised one), and the paper's
+        split of the bending part: bend = int 1/2 kappa (c - c0*)^2 dS, surface = gamma_eff * area."""
+        g = self.geometry
+        faces = g.faces
+        e_s = stretching.energy(x, faces, self.alpha0, self.C_stretch)
+        e_k = bending.energy(x, g.stencil, self.s0, self.K_bend)
+        c = bending.mean_curvature(x, g.stencil, faces)
+        area = 0.5 * np.linalg.norm(np.cross(x[faces[:, 1]] - x[faces[:, 0]], x[faces[:, 2]] - x[faces[:, 0]]), axis=1)
+        m = self.material
+        e_b = float(0.5 * m.bending_modulus * np.sum(area * (c - m.spontaneous_curvature_eff) ** 2))
+        e_surf = float(m.surface_tension_eff * area.sum())
+        return {"stretch": e_s, "koiter": e_k, "total": e_s + e_k, "bend": e_b, "surface": e_surf, "area": float(area.sum())}
+
+    def energy(self, x: np.ndarray) -> float:
+        g = self.geometry
+        return (stretching.energy(x, g.faces, self.alpha0, self.C_stretch)
+                + bending.energy(x, g.stencil, self.s0, self.K_bend))
+
+    def volume(self, x: np.ndarray) -> float:
+        return volume.volume(x, self.geometry.faces)
+
+    def volume_gradient(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        V, gv, _ = volume.volume_grad_hess(x, self.geometry.faces, hessian=False)
+        return V, volume.assemble_gradient(gv, self.geometry.faces, self.geometry.n_vertices)
+
+    def project_volume(self, x: np.ndarray, v_target: float, iterations: int = 3) -> np.ndarray:
+        """Move x along the volume gradient onto V = v_target (Newton in one variable)."""
+        for _ in range(iterations):
+            V, gv = self.volume_gradient(x)
+            x = x + ((v_target - V) / (gv @ gv)) * gv.reshape(x.shape)
+        return x
+
+    # -- derivatives ------------------------------------------------------------
+    def _scatter_vec(self, local18: np.ndarray) -> np.ndarray:
+        g = self.geometry
+        dof = (3 * g.stencil[:, :, None] + np.arange(3)).reshape(len(g.stencil), 18)
+        return np.bincount(dof.ravel(), weights=local18.ravel(), minlength=g.n_dof)
+
+    def _scatter_mat(self, local18: np.ndarray) -> sp.csc_matrix:
+        g = self.geometry
+        data = np.bincount(g.hess_scatter, weights=local18.ravel(), minlength=len(g.hess_indices))
+        return sp.csc_matrix((data, g.hess_indices, g.hess_indptr), shape=(g.n_dof, g.n_dof))
+
+    def derivatives(self, x: np.ndarray, *, hessian: bool = True):
+        """Energy, gradient, volume, volume gradient, and (if asked) the Hessians as
+        ``(E, gE, V, gV, H_E, H_V, H_gn)``; H_gn is the PSD Gauss-Newton part of H_E."""
+        g = self.geometry
+        F = len(g.faces)
+        e_s, gs, hs = stretching.energy_grad_hess(x, g.faces, self.alpha0, self.C_stretch, hessian=hessian)
+        e_b, gb, hb = bending.energy_grad_hess(x, g.stencil, self.s0, self.K_bend, hessian=hessian)
+        V, gv, hv = volume.volume_grad_hess(x, g.faces, hessian=hessian)
+        loc = gb.copy()
+        loc[:, :9] += gs
+        gE = self._scatter_vec(loc)
+        locv = np.zeros((F, 18))
+        locv[:, :9] = gv
+        gV = self._scatter_vec(locv)
+        if not hessian:
+            return e_s + e_b, gE, V, gV, None, None, None
+        H = hb
+        H[:, :9, :9] += hs
+        HE = self._scatter_mat(H)
+        Hv18 = np.zeros((F, 18, 18))
+        Hv18[:, :9, :9] = hv
+        HV = self._scatter_mat(Hv18)
+        return e_s + e_b, gE, V, gV, HE, HV, None
+
+    def gauss_newton(self, x: np.ndarray) -> sp.csc_matrix:
+        g = self.geometry
+        H = bending.gauss_newton_hessian(x, g.stencil, self.K_bend)
+        H[:, :9, :9] += stretching.gauss_newton_hessian(x, g.faces, self.C_stretch)
+        return self._scatter_mat(H)
+
+
+def build_model(material: Material, vertices: int) -> ShellModel:
+    geom = build_reference(vertices)
+    a0, area0 = rest_metric(geom.x0, geom.faces)
+    Q = np.linalg.inv(a0)
+    t, S = trace_vectors(Q)
+    alpha0 = np.stack([a0[:, 0, 0], a0[:, 1, 1], a0[:, 0, 1]], axis=1)
+    C = stretching.stiffness(t, S, area0, material.stretch_modulus, material.poisson)
+    K = bending.stiffness(t, S, area0, material.poisson, material.bending_modulus)
+    s0 = bending.hinge_scalars(geom.x0, geom.stencil)
+    return ShellModel(geometry=geom, material=material, alpha0=alpha0, area0=area0, C_stretch=C,
+                      s0=s0, K_bend=K, volume0=volume.volume(geom.x0, geom.faces))

@@ -1,0 +1,213 @@
+"""Equilibrium at imposed volume: sparse Newton on the bordered (KKT) system.
+
+Minimise E(x) subject to V(x) = V_t. Stationarity: grad E = lambda grad V, with
+lambda = dE/dV = -DeltaP (DeltaP = P_ext - P_int, SPEC 2). Each iteration solves the
+bordered system of linalg.py with the exact Hessian A = H_E - lambda H_V (membrane stress
+stiffness and pressure term included); its inertia tells whether A is positive on the
+constraint's tangent space. Where it is not, the step is regularised (A + mu I, mu raised
+until the inertia is right) so that it descends, with a backtracking line search on the
+energy at imposed volume and a cap on vertex displacements. A converged saddle (inertia
+> 1) is left along its lowest tangent-space eigenvector (escape). Convergence: projected
+force density max_i |r_i| / A_i < gtol * DeltaP_Landau and |V - V_t| < vtol V_0. An
+unconverged state is reported as such, never recorded as an equilibrium.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .linalg import BorderedPattern, KKTSolver, lowest_projected_eigenpair
+from .mesh import gauge_dofs
+from .model import ShellModel
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class NewtonSettings:
+    gtol: float = 1e-6           # projected force density / DeltaP_Landau
+    vtol: float = 1e-10          # |V - V_t| / V_0
+    max_iter: int = 200
+    neutral_rel: float = 2e-7    # inertia counts tangent eigenvalues below -neutral_rel * mean diag(A)
+    max_escapes: int = 6
+    max_step_edges: float = 2.0  # cap on a vertex's displacement per damped iteration (edges)
+    backend: str = "auto"        # "auto" (PARDISO if installed) or "scipy"
+
+
+@dataclass
+class Equilibrium:
+    x: np.ndarray
+    lam: float                   # dE/dV = -DeltaP
+    converged: bool
+    stable: bool | None          # None: not determined
+    n_negative: int | None       # negative pivots of the bordered matrix (1 when stable)
+    iterations: int
+    escapes: int
+    residual: float              # projected force density / DeltaP_Landau
+
+
+class NewtonSolver:
+    """Reused across the equilibria of one deflation (pattern, factorisation workspace,
+    vertex areas, counters for the benchmark)."""
+
+    def __init__(self, model: ShellModel, settings: NewtonSettings = NewtonSettings()):
+        self.model = model
+        self.settings = settings
+        g = model.geometry
+        self.pinned = gauge_dofs(g.x0)
+        self.kkt = KKTSolver(BorderedPattern(g.hess_indptr, g.hess_indices, self.pinned), settings.backend)
+        self.dof_area = np.repeat(g.vertex_areas(), 3)
+        self.h = g.mean_edge_length
+        self._mu_pd = None     # last shift that made the tangent-space Hessian positive
+        self._eigvec = None
+        self.iterations = 0
+        self.escapes = 0
+        self.eig_seconds = 0.0
+        self.eig_checks = 0
+        self.derivative_seconds = 0.0
+
+    def residual(self, r: np.ndarray) -> float:
+        return float((np.abs(r) / self.dof_area).max()) / self.model.material.landau_pressure
+
+    def _energy_at_volume(self, x, v_target):
+        xp = self.model.project_volume(x, v_target)
+        return self.model.energy(xp), xp
+
+    def _matrix(self, a_data):
+        """A with the pinned DOFs decoupled (unit diagonal), as in the bordered system."""
+        g = self.model.geometry
+        A = sp.csc_matrix((a_data, g.hess_indices, g.hess_indptr), shape=(g.n_dof, g.n_dof)).tolil()
+        A[self.pinned, :] = 0.0
+        A[:, self.pinned] = 0.0
+        for k in self.pinned:
+            A[k, k] = 1.0
+        return A.tocsc()
+
+    def _positive_shift(self, a_data, gV, mu0, scale):
+        """Smallest tried mu >= mu0 with inertia 1; returns (solve, mu)."""
+        mu = max(mu0, self._mu_pd / 4.0) if self._mu_pd else 1e-6 * scale
+        for _ in range(30):
+            solve, n_neg = self.kkt.factor(a_data, gV, mu)
+            if n_neg == 1:
+                self._mu_pd = mu
+                return solve, mu
+            mu *= 6.0
+        return solve, mu
+
+    def _lowest(self, x, a_data, gV, rng, precondition):
+        t0 = time.perf_counter()
+        n = self.model.n_dof
+        C = self._free(gV)[:, None]
+        w, v = lowest_projected_eigenpair(self._matrix(a_data), C, precondition, rng, v0=self._eigvec)
+        self._eigvec = v
+        self.eig_seconds += time.perf_counter() - t0
+        self.eig_checks += 1
+        return w, v.reshape(n // 3, 3)
+
+    def _free(self, v):
+        v = v.copy()
+        v[self.pinned] = 0.0
+        return v
+
+    def _escape(self, x, v, v_target, e_ref):
+        """Leave a saddle along the eigenvector v: both signs, a few amplitudes."""
+        v = v / np.linalg.norm(v, axis=1).max()
+        best_e, best_x = e_ref, None
+        for amp in (0.03, 0.1, 0.3, 1.0, 3.0):
+            for sign in (1.0, -1.0):
+                e, xp = self._energy_at_volume(x + sign * amp * self.h * v, v_target)
+                if e < best_e:
+                    best_e, best_x = e, xp
+        return best_x
+
+    def _tangent_preconditioner(self, a_data, gV, scale):
+        solve, mu = self._positive_shift(a_data, gV, 1e-6 * scale, scale)
+        n = self.model.n_dof
+        return lambda v: solve(np.concatenate([v, [0.0]]))[:n]
+
+    def solve(self, x: np.ndarray, v_target: float, rng: np.random.Generator) -> Equilibrium:
+        s = self.settings
+        model = self.model
+        n = model.n_dof
+        V0 = model.volume0
+        escapes = 0
+        res = np.inf
+        lam = 0.0
+        n_neg = None
+        trust = s.max_step_edges
+        for it in range(1, s.max_iter + 1):
+            t0 = time.perf_counter()
+            E, gE, V, gV, HE, HV, _ = model.derivatives(x)
+            self.derivative_seconds += time.perf_counter() - t0
+            lam = float(gE @ gV / (gV @ gV))
+            r = gE - lam * gV
+            res = self.residual(r)  # all DOFs: the gauge reactions vanish at equilibrium
+            r = self._free(r)
+            c = V - v_target
+            a_data = HE.data - lam * HV.data
+            scale = float(np.abs(HE.diagonal()).mean())
+            solve, n_neg = self.kkt.factor(a_data, gV, 0.0)
+            if n_neg is not None and n_neg > 1:
+                # Neutral tolerance: tangent modes softer than neutral_rel * scale (the dimple
+                # sliding over the discrete sphere, ~1e-6 of the stiffness scale) do not make
+                # a state unstable; recount with that shift.
+                _, n_neg_tol = self.kkt.factor(a_data, gV, s.neutral_rel * scale)
+                if n_neg_tol == 1:
+                    n_neg = 1
+            mu0 = 0.0
+            converged = res < s.gtol and abs(c) < s.vtol * V0
+            if n_neg is None and converged:
+                # No inertia from the fallback: probe the lowest tangent-space eigenvalue.
+                w, v = self._lowest(x, a_data, gV, rng, self._tangent_preconditioner(a_data, gV, scale))
+                n_neg = 1 if w > -1e-6 * scale else 2
+            saddle = n_neg is not None and n_neg > 1
+            if converged and not saddle:
+                self.iterations += it
+                return Equilibrium(x, lam, True, n_neg == 1 if n_neg is not None else None, n_neg, it, escapes, res)
+            if saddle and converged:
+                w, v = self._lowest(x, a_data, gV, rng, self._tangent_preconditioner(a_data, gV, scale))
+                xn = self._escape(x, v, v_target, model.energy(x)) if escapes < s.max_escapes else None
+                log.debug("escape %d: lowest tangent eigenvalue %.3g (scale %.3g)", escapes + 1, w, scale)
+                if xn is None:
+                    # A saddle no tried amplitude leaves (marginal mode): report it as such.
+                    self.iterations += it
+                    return Equilibrium(x, lam, True, False, n_neg, it, escapes, res)
+                escapes += 1
+                self.escapes += 1
+                x = xn
+                continue
+            mu = mu0
+            if saddle:
+                solve, mu = self._positive_shift(a_data, gV, mu0, scale)
+            d = solve(np.concatenate([-r, [-c]]))[:n].reshape(x.shape)
+            if not np.all(np.isfinite(d)):
+                break
+            if not saddle and res < 1e-2:
+                x = x + d  # local Newton regime: full steps, quadratic convergence
+                continue
+            e_ref, _ = self._energy_at_volume(x, v_target)
+            step = np.linalg.norm(d, axis=1).max()
+            alpha = min(1.0, trust * self.h / step) if step > 0 else 1.0
+            accepted = None
+            for k in range(25):
+                e_try, x_try = self._energy_at_volume(x + alpha * d, v_target)
+                if e_try < e_ref:
+                    accepted = x_try
+                    break
+                alpha *= 0.5
+            # Trust radius (in edge lengths): grow after clean steps, shrink after backtracking.
+            trust = min(s.max_step_edges * 16, trust * 2.0) if k == 0 and alpha < 1.0 else (
+                max(0.25, trust / 2.0) if k > 0 else trust)
+            if accepted is None:
+                if not saddle:
+                    x = x + d  # no measurable descent: the energy change is at roundoff level
+                    continue
+                break
+            x = accepted
+        self.iterations += it
+        return Equilibrium(x, lam, False, None, n_neg, it, escapes, res)

@@ -1,0 +1,140 @@
+"""Shape observables of a deflated shell (SPEC 4): state, dimple axis, rim, depth, folds W.
+
+Pure functions of the current positions and the mesh. Method:
+- a sphere is fitted to the outer (undeformed) part; vertices well inside it
+  (r < R_fit - delta) form the depressed region, split into connected components
+  (several significant components: state ``multi``, reported, not hidden);
+- the dimple axis points from the sphere centre to the depressed region's centroid;
+- the rim is the fold ridge around the depression: per azimuth, the centroid of the
+  squared mean curvature over the faces of the band around the region's boundary.
+  Its face-on radius r_rim gives theta_rim = asin(r_rim / R_fit);
+- W is the dominant azimuthal Fourier mode (m >= 2) of the depth undulation in an annulus
+  inside the rim (folds run inwards from the s-cones); the depression is ``polygonal``
+  when that mode stands out of the spectrum and the rim outline loses convexity
+  (paper section 4.1: "the rim presents convex zones under axial observation"), i.e. the
+  rim's mode-W amplitude a_W satisfies a_W W^2 / r_rim > convexity_threshold.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+
+@dataclass(frozen=True)
+class ShapeObservation:
+    state: str                      # spherical | axisymmetric | polygonal | multi
+    n_dimples: int
+    folds: int                      # W (0 unless polygonal)
+    folds_candidate: int            # dominant mode even when not polygonal (diagnostic)
+    fold_snr: float                 # peak / median of the interior spectrum
+    rim_convexity: float            # a_W W^2 / r_rim (> threshold: rim has convex zones)
+    rim_radius_over_r: float
+    rim_angle_rad: float
+    depth_over_r: float
+    axis: tuple
+    sphere_radius: float
+
+
+def _fit_sphere(p: np.ndarray) -> tuple[np.ndarray, float]:
+    """Algebraic least-squares sphere: |p|^2 = 2 c.p + (R^2 - |c|^2)."""
+    A = np.column_stack([2 * p, np.ones(len(p))])
+    b = (p**2).sum(1)
+    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    c = sol[:3]
+    return c, float(np.sqrt(sol[3] + c @ c))
+
+
+def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over_r: float,
+                  face_curvature: np.ndarray | None = None, snr_threshold: float = 4.0,
+                  convexity_threshold: float = 0.5) -> ShapeObservation:
+    n = len(x)
+    c = x.mean(0)
+    r = np.linalg.norm(x - c, axis=1)
+    outer = r >= np.quantile(r, 0.6)
+    for _ in range(3):
+        c, R = _fit_sphere(x[outer])
+        r = np.linalg.norm(x - c, axis=1)
+        resid = r - R
+        scale = 1.4826 * np.median(np.abs(resid[outer])) + 1e-12
+        outer = np.abs(resid) < max(4 * scale, 1e-4)
+    delta = max(0.02, 8.0 * scale, 2.0 * d_over_r)
+    dimple = resid < -delta
+    none = ShapeObservation("spherical", 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), R)
+    if dimple.sum() < max(6, 0.002 * n):
+        return none
+    # Connected components of the depressed region.
+    e = edges[dimple[edges[:, 0]] & dimple[edges[:, 1]]]
+    adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    ncomp, labels = connected_components(adj, directed=False)
+    sizes = np.bincount(labels[dimple], minlength=ncomp)
+    big = np.nonzero(sizes >= max(6, 0.1 * sizes.max()))[0]
+    n_dimples = len(big)
+    main = labels == np.argmax(sizes)
+    main &= dimple
+    axis = (x[main] - c).mean(0)
+    axis /= np.linalg.norm(axis)
+    e1 = np.cross(axis, [1.0, 0, 0] if abs(axis[0]) < 0.9 else [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    q = x - c
+    z = q @ axis
+    rho = np.hypot(q @ e1, q @ e2)
+    phi = np.arctan2(q @ e2, q @ e1)
+    # Rim band: faces touching the region boundary and their neighbours' ring.
+    boundary = np.zeros(n, bool)
+    cut = dimple[edges[:, 0]] != dimple[edges[:, 1]]
+    boundary[edges[cut].ravel()] = True
+    in_band = boundary.copy()
+    for _ in range(2):  # grow by two rings: the fold ridge lies just inside the boundary
+        grow = in_band[edges[:, 0]] | in_band[edges[:, 1]]
+        in_band[edges[grow].ravel()] = True
+    band_faces = np.nonzero(in_band[faces].all(1))[0]
+    fc = x[faces[band_faces]].mean(1) - c
+    f_rho = np.hypot(fc @ e1, fc @ e2)
+    f_phi = np.arctan2(fc @ e2, fc @ e1)
+    w = (np.ones(len(band_faces)) if face_curvature is None else face_curvature[band_faces].clip(0) ** 2)
+    nb = int(np.clip(len(band_faces) // 12, 16, 96))
+    bins = ((f_phi + np.pi) / (2 * np.pi) * nb).astype(int) % nb
+    wsum = np.bincount(bins, weights=w, minlength=nb)
+    rho_bin = np.bincount(bins, weights=w * f_rho, minlength=nb) / np.maximum(wsum, 1e-300)
+    ok = wsum > 0
+    if ok.sum() < 8:
+        return none
+    centers = (np.arange(nb) + 0.5) / nb * 2 * np.pi - np.pi
+    rho_bin = np.interp(centers, centers[ok], rho_bin[ok], period=2 * np.pi)
+    r_rim = float(rho_bin.mean())
+    z_rim = float(np.average(z[boundary]))
+    theta = float(np.arcsin(min(1.0, r_rim / R)))
+    if z_rim < 0:
+        theta = np.pi - theta
+    # Depth: from the undeformed sphere's pole (z = R) to the bottom of the depression.
+    near_axis = main & (rho < 0.3 * max(r_rim, 1e-6))
+    z_bottom = float(z[near_axis].min() if near_axis.any() else z[main].min())
+    depth = (R - z_bottom) / R
+    if n_dimples > 1:
+        return ShapeObservation("multi", n_dimples, 0, 0, 0.0, 0.0, r_rim / R, theta, depth, tuple(axis), R)
+    # Fold count: depth undulation inside the rim, against the axisymmetric mean profile.
+    ann = main & (rho > 0.45 * r_rim) & (rho < 0.9 * r_rim)
+    m_max = int(min(40, nb // 2 - 1))
+    snr, m_star, conv = 0.0, 0, 0.0
+    if ann.sum() > 4 * m_max:
+        nr = 12
+        rb = np.clip(((rho[ann] / r_rim - 0.45) / 0.45 * nr).astype(int), 0, nr - 1)
+        zmean = np.bincount(rb, weights=z[ann], minlength=nr) / np.maximum(np.bincount(rb, minlength=nr), 1)
+        dz = z[ann] - zmean[rb]
+        ms = np.arange(1, m_max + 1)
+        spec = np.abs(np.exp(-1j * np.outer(ms, phi[ann])) @ dz) / ann.sum()
+        cand = spec[1:]  # m >= 2 (m = 1 is a tilt of the axis estimate)
+        k = int(np.argmax(cand))
+        m_star = k + 2
+        snr = float(cand[k] / (np.median(cand) + 1e-300))
+        rim_spec = np.abs(np.fft.rfft(rho_bin)) * 2 / nb
+        a_w = rim_spec[m_star] if m_star < len(rim_spec) else 0.0
+        conv = float(a_w * m_star**2 / r_rim)
+    polygonal = snr > snr_threshold and conv > convexity_threshold
+    return ShapeObservation("polygonal" if polygonal else "axisymmetric", 1, m_star if polygonal else 0,
+                            m_star, snr, conv, r_rim / R, theta, depth, tuple(axis), R)
