@@ -35,6 +35,7 @@ class DeflationSettings:
     step_initial: float = 0.005
     perturbation: float = 0.01    # radial noise amplitude, in mean edge lengths
     seed: int = 0
+    sphere_max_iter: int = 30     # Newton iterations allowed on the spherical branch
     newton: NewtonSettings = field(default_factory=NewtonSettings)
 
 
@@ -74,6 +75,19 @@ def observe(model: ShellModel, x: np.ndarray):
     return observe_shape(x, g.faces, g.edges, d_over_r=model.material.d_over_r, face_curvature=c)
 
 
+def mirror_buckled(model: ShellModel, v_target: float, axis: np.ndarray) -> np.ndarray:
+    """Rest sphere with the cap beyond the plane x.a = 1 - h mirrored through it (Pogorelov):
+    the mirrored cap removes 2 pi h^2 (3 - h) / 3 of volume, h chosen to reach v_target."""
+    from scipy.optimize import brentq
+
+    x0 = model.geometry.x0
+    deficit = model.volume0 - v_target
+    h = brentq(lambda h: 2 * np.pi * h**2 * (3 - h) / 3 - deficit, 0.0, 1.0)
+    z = x0 @ axis
+    over = np.clip(z - (1.0 - h), 0.0, None)
+    return x0 - 2.0 * over[:, None] * axis[None, :]
+
+
 def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings(), *,
             on_equilibrium=None, t_start=None):
     """Run the deflation. ``on_equilibrium(record, x)`` is called after every equilibrium
@@ -110,6 +124,8 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         return rec
 
     record(0, 0.0, eq)
+    buckle_axis = rng.standard_normal(3)
+    buckle_axis /= np.linalg.norm(buckle_axis)
     b1 = mat.buckle1_dv_theory
     step = settings.step_initial
     k = 0
@@ -129,21 +145,32 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             x_pred = x_last
         v_t = V0 * (1.0 - dv_new)
         x_pred = model.project_volume(x_pred, v_t)
-        eq = solver.solve(x_pred, v_t, rng)
+        spherical = records[-1].state == "spherical"
+        eq = solver.solve(x_pred, v_t, rng, max_iter=settings.sphere_max_iter if spherical else None)
+        if spherical and not (eq.converged and eq.stable is not False):
+            # The spherical branch is lost (unstable or gone): start from Pogorelov's
+            # mirror-buckled shape of the same volume, an isometry of the rest sphere except
+            # on its rim, with its axis drawn from the seeded generator.
+            eq_b = solver.solve(model.project_volume(mirror_buckled(model, v_t, buckle_axis), v_t), v_t, rng)
+            if eq_b.converged:
+                eq = eq_b
         if not eq.converged:
             if step / 2 < settings.step_min:
                 stop = f"no equilibrium found beyond dV/V = {dv_prev:.4f} (step {step:.2e})"
                 log.warning(stop)
                 break
             step /= 2
-            log.info("no convergence at dV/V = %.4f: halving the step to %.2e", dv_new, step)
+            log.info("no convergence at dV/V = %.4f (residual %.2e after %d iterations, %d escapes): "
+                     "halving the step to %.2e", dv_new, eq.residual, eq.iterations, eq.escapes, step)
             continue
         k += 1
         prev = records[-1]
         rec = record(k, dv_new, eq)
         xs = [xs[-1], eq.x]
         dvs = [dvs[-1], dv_new]
-        abrupt = rec.state != prev.state or rec.pressure_over_landau < 0.8 * prev.pressure_over_landau
+        # Abrupt: leaving the sphere or a pressure drop (axisymmetric <-> polygonal is gradual).
+        abrupt = (prev.state == "spherical" and rec.state != "spherical") or \
+            rec.pressure_over_landau < 0.8 * prev.pressure_over_landau
         if abrupt:
             step = max(settings.step_min, 0.25 * step)
         elif eq.iterations > 25:

@@ -130,8 +130,10 @@ class NewtonSolver:
         n = self.model.n_dof
         return lambda v: solve(np.concatenate([v, [0.0]]))[:n]
 
-    def solve(self, x: np.ndarray, v_target: float, rng: np.random.Generator) -> Equilibrium:
+    def solve(self, x: np.ndarray, v_target: float, rng: np.random.Generator, *,
+              max_iter: int | None = None) -> Equilibrium:
         s = self.settings
+        max_iter = s.max_iter if max_iter is None else max_iter
         model = self.model
         n = model.n_dof
         V0 = model.volume0
@@ -140,7 +142,8 @@ class NewtonSolver:
         lam = 0.0
         n_neg = None
         trust = s.max_step_edges
-        for it in range(1, s.max_iter + 1):
+        damped = 0  # consecutive iterations in the regularised (saddle) regime
+        for it in range(1, max_iter + 1):
             t0 = time.perf_counter()
             E, gE, V, gV, HE, HV, _ = model.derivatives(x)
             self.derivative_seconds += time.perf_counter() - t0
@@ -151,6 +154,19 @@ class NewtonSolver:
             c = V - v_target
             a_data = HE.data - lam * HV.data
             scale = float(np.abs(HE.diagonal()).mean())
+            if damped and damped % 4 and res > 1e-2 and self._mu_pd:
+                # Far from equilibrium in the regularised regime: go straight to the shifted
+                # factorisation (the unshifted inertia is re-checked every 4th iteration).
+                solve, n_neg_mu = self.kkt.factor(a_data, gV, self._mu_pd)
+                if n_neg_mu == 1:
+                    damped += 1
+                    d = solve(np.concatenate([-r, [-c]]))[:n].reshape(x.shape)
+                    x, trust, ok = self._damped_step(x, d, v_target, trust)
+                    if ok:
+                        self._mu_pd /= 1.5
+                        continue
+                    self._mu_pd *= 4.0
+                    continue
             solve, n_neg = self.kkt.factor(a_data, gV, 0.0)
             if n_neg is not None and n_neg > 1:
                 # Neutral tolerance: tangent modes softer than neutral_rel * scale (the dimple
@@ -184,30 +200,41 @@ class NewtonSolver:
             mu = mu0
             if saddle:
                 solve, mu = self._positive_shift(a_data, gV, mu0, scale)
+                damped += 1
+            else:
+                damped = 0
             d = solve(np.concatenate([-r, [-c]]))[:n].reshape(x.shape)
             if not np.all(np.isfinite(d)):
                 break
             if not saddle and res < 1e-2:
                 x = x + d  # local Newton regime: full steps, quadratic convergence
                 continue
-            e_ref, _ = self._energy_at_volume(x, v_target)
-            step = np.linalg.norm(d, axis=1).max()
-            alpha = min(1.0, trust * self.h / step) if step > 0 else 1.0
-            accepted = None
-            for k in range(25):
-                e_try, x_try = self._energy_at_volume(x + alpha * d, v_target)
-                if e_try < e_ref:
-                    accepted = x_try
-                    break
-                alpha *= 0.5
-            # Trust radius (in edge lengths): grow after clean steps, shrink after backtracking.
-            trust = min(s.max_step_edges * 16, trust * 2.0) if k == 0 and alpha < 1.0 else (
-                max(0.25, trust / 2.0) if k > 0 else trust)
-            if accepted is None:
+            x_new, trust, ok = self._damped_step(x, d, v_target, trust)
+            if not ok:
                 if not saddle:
                     x = x + d  # no measurable descent: the energy change is at roundoff level
                     continue
                 break
-            x = accepted
+            x = x_new
         self.iterations += it
         return Equilibrium(x, lam, False, None, n_neg, it, escapes, res)
+
+    def _damped_step(self, x, d, v_target, trust):
+        """Backtracking line search on the energy at imposed volume, with a trust radius on
+        vertex displacements (edge lengths) that grows after clean steps."""
+        s = self.settings
+        e_ref, _ = self._energy_at_volume(x, v_target)
+        step = np.linalg.norm(d, axis=1).max()
+        alpha = min(1.0, trust * self.h / step) if step > 0 else 1.0
+        for k in range(25):
+            e_try, x_try = self._energy_at_volume(x + alpha * d, v_target)
+            if e_try < e_ref:
+                break
+            alpha *= 0.5
+        else:
+            return x, max(0.25, trust / 2.0), False
+        if k == 0 and alpha < 1.0:
+            trust = min(s.max_step_edges * 16, trust * 2.0)
+        elif k > 0:
+            trust = max(0.25, trust / 2.0)
+        return x_try, trust, True

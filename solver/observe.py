@@ -49,8 +49,8 @@ def _fit_sphere(p: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over_r: float,
-                  face_curvature: np.ndarray | None = None, snr_threshold: float = 4.0,
-                  convexity_threshold: float = 0.5) -> ShapeObservation:
+                  face_curvature: np.ndarray | None = None, snr_threshold: float = 6.0,
+                  convexity_threshold: float = 1.0) -> ShapeObservation:
     n = len(x)
     c = x.mean(0)
     r = np.linalg.norm(x - c, axis=1)
@@ -132,8 +132,11 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
         k = int(np.argmax(cand))
         m_star = k + 2
         snr = float(cand[k] / (np.median(cand) + 1e-300))
+        # Rim outline spectrum: the mode must stand out of the outline's own noise floor.
         rim_spec = np.abs(np.fft.rfft(rho_bin)) * 2 / nb
         a_w = rim_spec[m_star] if m_star < len(rim_spec) else 0.0
+        floor = np.median(rim_spec[2:m_max + 1]) + 1e-12 * r_rim
+        snr = float(min(snr, a_w / floor))
         conv = float(a_w * m_star**2 / r_rim)
     polygonal = snr > snr_threshold and conv > convexity_threshold
     return ShapeObservation("polygonal" if polygonal else "axisymmetric", 1, m_star if polygonal else 0,

@@ -1,0 +1,91 @@
+"""``shellinfer simulate``: one in-silico deflation (the forward solver)."""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import sys
+
+from ..errors import ConvergenceError, InputError
+
+log = logging.getLogger(__name__)
+
+
+def register(subparsers):
+    p = subparsers.add_parser(
+        "simulate", help="deflate a triangulated elastic shell at imposed volume",
+        description="Deflate a spherical shell of Foppl-von Karman number G and Poisson ratio NU from "
+                    "DeltaV/V = 0 to DV-MAX, equilibrium after equilibrium (Quilliet 2012). Writes "
+                    "DIR/trajectory.csv, DIR/summary.json and PLY meshes under DIR/meshes/.")
+    p.add_argument("--fvk", type=float, required=True, metavar="G", help="Foppl-von Karman number Y2D R^2 / kappa")
+    p.add_argument("--poisson", type=float, required=True, metavar="NU", help="Poisson ratio, in (-1, 1)")
+    p.add_argument("--vertices", type=int, default=None, metavar="N",
+                   help="mesh size, rounded to the nearest icosphere (642, 2562, 10242, 40962, ...); "
+                        "default from fvk: 10242 up to fvk ~ 1e5, 40962 beyond")
+    p.add_argument("--dv-max", type=float, default=0.8, metavar="X", help="final DeltaV/V (default 0.8)")
+    p.add_argument("--step-max", type=float, default=0.02, metavar="S", help="largest volume step (default 0.02)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
+    p.add_argument("--mesh-at", type=float, nargs="*", default=None, metavar="DV",
+                   help="DeltaV/V values at which to export meshes (default 0.05 0.1 0.2 ... 0.8)")
+    p.add_argument("--linear-solver", choices=("auto", "scipy"), default="auto",
+                   help="auto: MKL PARDISO when installed (fast, with inertia), else scipy SuperLU")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.set_defaults(func=run)
+
+
+def _validate(args):
+    if not (math.isfinite(args.fvk) and args.fvk > 0):
+        raise InputError(f"--fvk must be a positive number, got {args.fvk}")
+    if not (-1.0 < args.poisson < 1.0):
+        raise InputError(f"--poisson must lie in (-1, 1), got {args.poisson}")
+    if not (0.0 < args.dv_max < 1.0):
+        raise InputError(f"--dv-max must lie in (0, 1), got {args.dv_max}")
+    if not (0.0 < args.step_max <= 0.05):
+        raise InputError(f"--step-max must lie in (0, 0.05], got {args.step_max}")
+    if args.vertices is not None and not (12 <= args.vertices <= 200000):
+        raise InputError(f"--vertices must lie in [12, 200000], got {args.vertices}")
+    out = os.path.abspath(args.out)
+    try:
+        os.makedirs(out, exist_ok=True)
+        probe = os.path.join(out, ".write-test")
+        with open(probe, "w"):
+            pass
+        os.unlink(probe)
+    except OSError as exc:
+        raise InputError(f"cannot write to output directory {args.out}: {exc.strerror or exc}") from None
+    return out
+
+
+def run(args) -> int:
+    out = _validate(args)
+    from ..solver import simulate
+    from ..solver.newton import NewtonSettings
+    from ..solver.simulate import DEFAULT_MESH_DV
+
+    mat_note = 12 * (1 - args.poisson**2) / args.fvk
+    if args.poisson > 0.5 or mat_note > 0.01:
+        log.warning("outside the thin isotropic shell range (nu <= 1/2, 12(1-nu^2)/fvk << 1): "
+                    "the surface model then describes no isotropic thin shell (SPEC 1)")
+    try:
+        res = simulate(args.fvk, args.poisson, vertices=args.vertices, dv_max=args.dv_max, seed=args.seed,
+                       out_dir=out, progress=not args.no_progress and sys.stderr.isatty(),
+                       mesh_dv=tuple(args.mesh_at) if args.mesh_at is not None else DEFAULT_MESH_DV,
+                       newton=NewtonSettings(backend=args.linear_solver), step_max=args.step_max)
+    except KeyboardInterrupt:
+        sys.stderr.write(f"shellinfer: interrupted; the equilibria finished so far are in {out}/trajectory.csv\n")
+        return 130
+    s = res.summary
+    fmt = lambda v: "none" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))  # noqa: E731
+    print(f"{s['steps']} equilibria to dV/V = {s['dv_reached']:.3f} on {s['vertices']} vertices "
+          f"in {s['wall_seconds']:.1f} s ({s['stop_reason']})")
+    print(f"first buckling dV/V = {fmt(s.get('buckle1_dv_over_v'))} (theory {s['theory']['buckle1_dv_over_v']:.4g}), "
+          f"DeltaP/DeltaP_L = {fmt(s.get('buckle1_pressure_over_landau'))} "
+          f"(theory {s['theory']['buckle1_pressure_over_landau']:.4g})")
+    print(f"second buckling dV/V = {fmt(s.get('buckle2_dv_over_v'))}, W_deflated = {fmt(s.get('folds_deflated'))}, "
+          f"min DeltaP/DeltaP_L after buckling = {fmt(s.get('pressure_min_over_landau'))}")
+    print(f"results in {out}")
+    if s["stop_reason"] != "reached dv_max":
+        raise ConvergenceError(f"deflation stopped early: {s['stop_reason']} (results so far in {out})")
+    return 0

@@ -1,0 +1,79 @@
+"""Newton at imposed volume: pre-buckling pressure against the linear law (SPEC 5), inertia,
+and the simulate API / CLI contract."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from shellinfer.solver import Material, simulate
+from shellinfer.solver.model import build_model
+from shellinfer.solver.newton import NewtonSolver
+
+
+def test_prebuckling_pressure_follows_linear_law():
+    """DeltaV/V = 3 (1 - nu)/2 (d/R) DeltaP / DeltaP_Landau before buckling, within 5 %.
+    2562 vertices: edge 0.075 R against an elastic length 0.10 R at fvk = 9330."""
+    mat = Material(9330, 0.5)
+    model = build_model(mat, 2562)
+    solver = NewtonSolver(model)
+    rng = np.random.default_rng(0)
+    x = model.geometry.x0
+    for dv in (0.004, 0.008, 0.016):
+        eq = solver.solve(x, model.volume0 * (1 - dv), rng)
+        assert eq.converged and eq.stable
+        x = eq.x
+        p = -eq.lam / mat.landau_pressure
+        assert dv == pytest.approx(mat.linear_dv_over_v(p), rel=0.05)
+        assert eq.n_negative in (1, None)
+
+
+def test_simulate_writes_the_documented_outputs(tmp_path):
+    res = simulate(9330, 0.3, vertices=642, dv_max=0.03, out_dir=tmp_path, mesh_dv=(0.01,))
+    df = pd.read_csv(tmp_path / "trajectory.csv")
+    for col in ("dv_over_v", "pressure_over_landau", "energy_stretch", "energy_bend", "energy_surface",
+                "state", "folds", "rim_angle_rad", "rim_radius_over_r", "depth_over_r", "converged"):
+        assert col in df.columns
+    assert df["converged"].all()
+    assert df["dv_over_v"].is_monotonic_increasing and df["dv_over_v"].iloc[-1] == pytest.approx(0.03)
+    s = json.loads((tmp_path / "summary.json").read_text())
+    for key in ("fvk", "poisson", "d_over_r", "vertices", "steps", "wall_seconds", "seed", "buckle1_dv_over_v",
+                "buckle1_pressure_over_landau", "buckle2_dv_over_v", "folds_deflated", "pressure_min_over_landau",
+                "versions", "settings", "solver_version"):
+        assert key in s
+    assert s["vertices"] == 642 and s["seed"] == 0
+    assert list((tmp_path / "meshes").glob("*.ply"))
+    import trimesh
+
+    mesh = trimesh.load(next((tmp_path / "meshes").glob("step*.ply")), process=False)
+    assert len(mesh.vertices) == 642
+    assert res.summary["steps"] == len(df)
+
+
+def test_vertices_are_rounded_to_an_icosphere():
+    res = simulate(1000, 0.3, vertices=600, dv_max=0.004)
+    assert res.summary["vertices"] == 642 and res.summary["vertices_requested"] == 600
+
+
+@pytest.mark.parametrize("args,msg", [
+    (["--fvk", "0", "--poisson", "0.3"], "--fvk must be a positive"),
+    (["--fvk", "100", "--poisson", "-1"], "--poisson must lie in (-1, 1)"),
+    (["--fvk", "100", "--poisson", "0.3", "--dv-max", "1.2"], "--dv-max must lie in (0, 1)"),
+])
+def test_cli_bad_arguments_one_line(tmp_path, args, msg):
+    p = subprocess.run([sys.executable, "-m", "shellinfer.cli", "simulate", *args, "--out", str(tmp_path)],
+                       capture_output=True, text=True)
+    assert p.returncode == 2
+    assert msg in p.stderr and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_cli_unwritable_directory(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    p = subprocess.run([sys.executable, "-m", "shellinfer.cli", "simulate", "--fvk", "100", "--poisson", "0.3",
+                        "--out", str(blocker / "sub")], capture_output=True, text=True)
+    assert p.returncode == 2 and "cannot write to output directory" in p.stderr
