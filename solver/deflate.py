@@ -146,7 +146,8 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         v_t = V0 * (1.0 - dv_new)
         x_pred = model.project_volume(x_pred, v_t)
         spherical = records[-1].state == "spherical"
-        eq = solver.solve(x_pred, v_t, rng, max_iter=settings.sphere_max_iter if spherical else None)
+        eq = solver.solve(x_pred, v_t, rng, max_iter=settings.sphere_max_iter if spherical else None,
+                          stop_on_saddle=spherical)
         if spherical and not (eq.converged and eq.stable is not False):
             # The spherical branch is lost (unstable or gone): start from Pogorelov's
             # mirror-buckled shape of the same volume, an isometry of the rest sphere except

@@ -33,6 +33,8 @@ class NewtonSettings:
     gtol: float = 1e-6           # projected force density / DeltaP_Landau
     vtol: float = 1e-10          # |V - V_t| / V_0
     max_iter: int = 200
+    soft_shift_rel: float = 0.0   # optional Levenberg-Marquardt shift while res >= 1e-2 (off: slows
+                                  # the settling of a dimple sliding over the mesh)
     neutral_rel: float = 2e-7    # inertia counts tangent eigenvalues below -neutral_rel * mean diag(A)
     max_escapes: int = 6
     max_step_edges: float = 2.0  # cap on a vertex's displacement per damped iteration (edges)
@@ -131,7 +133,10 @@ class NewtonSolver:
         return lambda v: solve(np.concatenate([v, [0.0]]))[:n]
 
     def solve(self, x: np.ndarray, v_target: float, rng: np.random.Generator, *,
-              max_iter: int | None = None) -> Equilibrium:
+              max_iter: int | None = None, stop_on_saddle: bool = False) -> Equilibrium:
+        """Equilibrium at V = v_target from x. ``stop_on_saddle``: give up as soon as the
+        tangent-space Hessian is indefinite (used on the spherical branch, whose loss of
+        stability is the first buckling)."""
         s = self.settings
         max_iter = s.max_iter if max_iter is None else max_iter
         model = self.model
@@ -162,6 +167,7 @@ class NewtonSolver:
                     damped += 1
                     d = solve(np.concatenate([-r, [-c]]))[:n].reshape(x.shape)
                     x, trust, ok = self._damped_step(x, d, v_target, trust)
+                    log.debug("it %d res %.2e damped mu %.3g trust %.2f ok %s", it, res, self._mu_pd, trust, ok)
                     if ok:
                         self._mu_pd /= 1.5
                         continue
@@ -182,6 +188,9 @@ class NewtonSolver:
                 w, v = self._lowest(x, a_data, gV, rng, self._tangent_preconditioner(a_data, gV, scale))
                 n_neg = 1 if w > -1e-6 * scale else 2
             saddle = n_neg is not None and n_neg > 1
+            if saddle and stop_on_saddle:
+                self.iterations += it
+                return Equilibrium(x, lam, False, False, n_neg, it, escapes, res)
             if converged and not saddle:
                 self.iterations += it
                 return Equilibrium(x, lam, True, n_neg == 1 if n_neg is not None else None, n_neg, it, escapes, res)
@@ -203,13 +212,23 @@ class NewtonSolver:
                 damped += 1
             else:
                 damped = 0
+                if res >= 1e-2 and s.soft_shift_rel > 0:
+                    # Far from equilibrium: Levenberg-Marquardt shift, so that near-neutral modes
+                    # (a dimple sliding over the discrete sphere) do not get huge Newton steps.
+                    mu = s.soft_shift_rel * scale
+                    solve, _ = self.kkt.factor(a_data, gV, mu)
             d = solve(np.concatenate([-r, [-c]]))[:n].reshape(x.shape)
             if not np.all(np.isfinite(d)):
                 break
             if not saddle and res < 1e-2:
                 x = x + d  # local Newton regime: full steps, quadratic convergence
                 continue
-            x_new, trust, ok = self._damped_step(x, d, v_target, trust)
+            # Positive on the tangent space: the Newton step is a descent direction; only a
+            # generous cap (8 edges) and backtracking. Saddles: trust-radius steps.
+            x_new, trust_new, ok = self._damped_step(x, d, v_target, trust if saddle else 8.0)
+            if saddle:
+                trust = trust_new
+            log.debug("it %d res %.2e saddle %s n_neg %s mu %.3g trust %.2f ok %s", it, res, saddle, n_neg, mu, trust, ok)
             if not ok:
                 if not saddle:
                     x = x + d  # no measurable descent: the energy change is at roundoff level
