@@ -77,3 +77,19 @@ def test_cli_unwritable_directory(tmp_path):
     p = subprocess.run([sys.executable, "-m", "shellinfer.cli", "simulate", "--fvk", "100", "--poisson", "0.3",
                         "--out", str(blocker / "sub")], capture_output=True, text=True)
     assert p.returncode == 2 and "cannot write to output directory" in p.stderr
+
+
+def test_scipy_fallback_agrees_with_pardiso():
+    """The SuperLU fallback (no inertia: stability by LOBPCG) finds the same equilibrium."""
+    from shellinfer.solver.linalg import HAVE_PARDISO
+    from shellinfer.solver.newton import NewtonSettings
+
+    mat = Material(9330, 0.3)
+    model = build_model(mat, 642)
+    rng = np.random.default_rng(0)
+    v_t = model.volume0 * (1 - 0.01)
+    eq_s = NewtonSolver(model, NewtonSettings(backend="scipy")).solve(model.geometry.x0, v_t, rng)
+    assert eq_s.converged and eq_s.stable
+    if HAVE_PARDISO:
+        eq_p = NewtonSolver(model).solve(model.geometry.x0, v_t, rng)
+        assert eq_p.lam == pytest.approx(eq_s.lam, rel=1e-8)
