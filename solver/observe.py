@@ -4,7 +4,7 @@ Pure functions of the current positions and the mesh. Method:
 - a sphere is fitted to the outer (undeformed) part; vertices well inside it
   (r < R_fit - delta) form the depressed region, split into connected components
   (several significant components: state ``multi``, reported, not hidden);
-- the dimple axis points from the sphere centre to the depressed region's centroid;
+- the dimple axis points from the sphere centre away from the centroid of the undeformed part;
 - the rim is the fold ridge around the depression: per azimuth, the centroid of the
   squared mean curvature over the faces of the band around the region's boundary.
   Its face-on radius r_rim gives theta_rim = asin(r_rim / R_fit);
@@ -75,7 +75,13 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
     n_dimples = len(big)
     main = labels == np.argmax(sizes)
     main &= dimple
-    axis = (x[main] - c).mean(0)
+    if n_dimples == 1:
+        # The undeformed rest of the shell is centred opposite the depression: robust for any
+        # depth (the depressed vertices' own centroid flips for caps deeper than ~60 deg).
+        u = (x[~dimple] - c) / np.linalg.norm(x[~dimple] - c, axis=1, keepdims=True)
+        axis = -u.mean(0)
+    else:
+        axis = (x[main] - c).mean(0)
     axis /= np.linalg.norm(axis)
     e1 = np.cross(axis, [1.0, 0, 0] if abs(axis[0]) < 0.9 else [0, 1.0, 0])
     e1 /= np.linalg.norm(e1)

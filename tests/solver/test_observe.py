@@ -1,0 +1,61 @@
+"""Shape observables on exact procedural shapes: a sphere, an inverted (mirrored) cap, and a
+mirrored cap whose opening angle is modulated with W lobes (polygonal rim)."""
+
+import numpy as np
+import pytest
+
+from shellinfer.solver.energy import bending
+from shellinfer.solver.mesh import build_reference
+from shellinfer.solver.observe import observe_shape
+
+
+@pytest.fixture(scope="module")
+def geom():
+    return build_reference(10242)
+
+
+def _mirrored(x0, axis, theta0, W=0, amp=0.0, spin=0.3):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    e1 = np.cross(axis, [1.0, 0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    z = x0 @ axis
+    phi = np.arctan2(x0 @ e2, x0 @ e1)
+    theta_r = theta0 * (1 + amp * np.cos(W * (phi - spin)))
+    zc = np.cos(theta_r)
+    over = np.clip(z - zc, 0, None)
+    return x0 - 2 * over[:, None] * axis[None, :]
+
+
+def _observe(geom, x):
+    c = bending.mean_curvature(x, geom.stencil, geom.faces)
+    return observe_shape(x, geom.faces, geom.edges, d_over_r=0.01, face_curvature=c)
+
+
+def test_sphere_is_spherical(geom):
+    assert _observe(geom, geom.x0 * 0.97).state == "spherical"
+
+
+@pytest.mark.parametrize("theta0", [0.6, 1.0, 1.3])
+def test_axisymmetric_cap_geometry(geom, theta0):
+    x = _mirrored(geom.x0, [0.2, -0.5, 0.8], theta0)
+    ob = _observe(geom, x)
+    assert ob.state == "axisymmetric" and ob.n_dimples == 1
+    assert ob.rim_angle_rad == pytest.approx(theta0, abs=0.06)
+    assert ob.depth_over_r == pytest.approx(2 * (1 - np.cos(theta0)), rel=0.05)
+    assert np.dot(ob.axis, np.array([0.2, -0.5, 0.8]) / np.linalg.norm([0.2, -0.5, 0.8])) > 0.99
+
+
+@pytest.mark.parametrize("W", [5, 8, 11])
+def test_polygonal_cap_fold_count(geom, W):
+    x = _mirrored(geom.x0, [0.7, 0.1, -0.7], 1.0, W=W, amp=0.08)
+    ob = _observe(geom, x)
+    assert ob.state == "polygonal"
+    assert ob.folds == W
+
+
+def test_two_dimples_are_reported(geom):
+    x = _mirrored(geom.x0, [0, 0, 1], 0.5)
+    x = _mirrored(x, [0, 0, -1], 0.5)
+    ob = _observe(geom, x)
+    assert ob.state == "multi" and ob.n_dimples == 2
