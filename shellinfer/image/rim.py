@@ -81,7 +81,7 @@ def sphere_profile(P: np.ndarray, rho: np.ndarray) -> np.ndarray:
     return A @ c
 
 
-def feature_map(P: np.ndarray) -> np.ndarray:
+def feature_map(P: np.ndarray, lo: int = 0) -> np.ndarray:
     """Radial-feature strength in robust-sigma units (see module docstring)."""
     from scipy.ndimage import gaussian_filter1d
 
@@ -96,7 +96,8 @@ def feature_map(P: np.ndarray) -> np.ndarray:
         F = np.maximum(F, np.maximum(d1, 1.2 * d2))
     F = F - gaussian_filter1d(F, 8.0, axis=1, mode="nearest")
     F[~valid] = 0.0
-    v = F[valid]
+    # Robust scale on the searched columns (>= lo) only: the context columns are not searched.
+    v = F[:, lo:][valid[:, lo:]]
     if v.size == 0:
         return F
     med = np.median(v)
@@ -104,6 +105,27 @@ def feature_map(P: np.ndarray) -> np.ndarray:
     Z = (F - med) / sig
     Z[~valid] = 0.0
     return Z
+
+
+def energy_map(P: np.ndarray, s: float = 2.0, blur_bins: float = 1.5) -> np.ndarray:
+    """Shift-free radial locator (used to place the rim once the path is found).
+
+    Local energy of the scale-normalised first and second Gaussian derivatives along r,
+    E = (s I_r)^2 + c (s^2 I_rr)^2, c = 1 + (b / s)^2 (b: image blur in bins). A blurred step (d1 even,
+    d2 odd about it), a blurred line (d1 odd, d2 even) and mixes of the two then peak at the feature's
+    centre: with this c the odd cross term d1 d2 cancels to first order. The detection map's
+    max(|I_r|, |I_rr|) peaks on a line's flank or on a step's side lobe; as oblique light changes the
+    step/line mix around the rim its maximum jumps between them: a square-wave bias of r(phi), i.e.
+    odd harmonics that were read as folds (axisymmetric rims called polygonal, W = 3, 5, ...).
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    valid = np.isfinite(P)
+    fill = np.where(valid, P, np.nanmedian(P) if valid.any() else 0.0)
+    Pa = gaussian_filter1d(fill, 3.0, axis=0, mode="wrap")
+    d1 = gaussian_filter1d(Pa, s, axis=1, order=1, mode="nearest") * s
+    d2 = gaussian_filter1d(Pa, s, axis=1, order=2, mode="nearest") * s * s
+    return d1 * d1 + (1.0 + (blur_bins / s) ** 2) * d2 * d2
 
 
 def best_path(Z: np.ndarray, kmax: int, penalty: float = 0.3):
@@ -154,12 +176,20 @@ def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.
     empty = RimFit(False, "", 0.0, 0.0, 0.0, np.zeros(0), np.zeros(0), None)
     if n_r < 12:
         return RimFit(False, "capsule too small to look for a depression", 0, 0, 0, empty.phi, empty.r_px, None)
-    phi, r, P = polar_map(img, cx, cy, r_lo, r_hi, n_r, blur=0.5 * dr if dr > 1 else 0.0)
+    # The map starts 24 bins inside the band (context): truncating a profile at r_lo turns a specular
+    # highlight's slope that crosses r_lo into a step-like artefact there (a false round rim).
+    pad = int(min(24, np.floor(r_lo / dr)))
+    phi, r, P = polar_map(img, cx, cy, r_lo - pad * dr, r_hi, n_r + pad, blur=0.5 * dr if dr > 1 else 0.0)
+    P, r_ctx = P[:, pad:], (P, r)
+    r = r[pad:]
     coverage = float(np.mean(np.all(np.isfinite(P), axis=1)))
     if coverage < 0.75:
         return RimFit(False, "capsule cut by the image border: depression not measurable", 0, 0, coverage,
                       phi, np.full(len(phi), np.nan), None)
-    Z = feature_map(P - sphere_profile(P, r / R))
+    Pc, rc = r_ctx
+    Pf = (Pc - sphere_profile(Pc, rc / R))
+    Z = np.ascontiguousarray(feature_map(Pf, pad)[:, pad:])
+    Pf = Pf[:, pad:]
     arc = 2 * np.pi * r_hi / len(phi) / dr
     kmax = int(np.ceil(2.0 * arc)) + 1
     path, score = best_path(Z, kmax)
@@ -182,11 +212,15 @@ def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.
     if not (score > 1.5 * null and score > null + 2.0 and prominence > null_prom + 1.5) or at_edge > 0.5:
         why = "no rim: best closed path not above the incoherent null" if at_edge <= 0.5 else "no rim: path pinned to the search limits"
         return RimFit(False, why, score, null, coverage, phi, np.full(len(phi), np.nan), None)
-    # Sub-bin position by a parabola through the feature at the path.
+    # Rim position: the local-energy peak within +-3 bins of the path, sub-bin by a parabola; the
+    # detection feature at the path says whether the point is informative.
     i = np.arange(len(phi))
-    j = np.clip(path, 1, n_r - 2)
-    a, b, c = Z[i, j - 1], Z[i, j], Z[i, j + 1]
-    den = a - 2 * b + c
+    b = Z[i, np.clip(path, 0, n_r - 1)]
+    E = energy_map(Pf)
+    win = np.clip(path[:, None] + np.arange(-3, 4)[None, :], 1, n_r - 2)
+    j = win[i, np.argmax(E[i[:, None], win], axis=1)]
+    a, e, c = E[i, j - 1], E[i, j], E[i, j + 1]
+    den = a - 2 * e + c
     off = np.where(den < 0, 0.5 * (a - c) / np.where(den < 0, den, -1), 0.0)
     rr = r_lo + (j + np.clip(off, -1, 1)) * dr
     # Points where the feature is weak (the path bridging a gap) carry no information.

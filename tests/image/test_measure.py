@@ -52,13 +52,11 @@ def test_fold_angles_match_corners(polygonal_results):
     assert good >= 0.8 * N_CASES * 0.9
 
 
-# Known shortfall (see docs/image.md): on these seeded renders 60-70 % of round cases are named right,
-# below the issue's 90 %; false rims come from specular highlights and oblique-light shading, missed
-# rims from faint fluorescence rims. Kept as expected failures so that the suite shows the gap.
-@pytest.mark.xfail(reason="issue 3 target (>= 90 % round states named so) not met yet: ~60-70 % measured", strict=False)
+# Issue 3 target: >= 90 % of round capsules named so. Measured on 20-case seed sets 3000, 5000, 7000
+# (docs/image.md); the test runs set 3000 (20 cases per state).
 @pytest.mark.parametrize("state", ["axisymmetric", "spherical"])
 def test_round_states_named_so(state):
-    res = [_main(single_case(3000 + s, state)[0]) for s in range(N_CASES // 2)]
+    res = [_main(single_case(3000 + s, state)[0]) for s in range(N_CASES)]
     named = [m.state == state for m in res]
     assert np.mean(named) >= 0.9, [m.state for m in res]
     if state == "spherical":
