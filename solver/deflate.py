@@ -174,9 +174,9 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             rec.pressure_over_landau < 0.8 * prev.pressure_over_landau
         if abrupt:
             step = max(settings.step_min, 0.25 * step)
-        elif eq.iterations > 25:
+        elif eq.iterations > 30:
             step = max(settings.step_min, 0.6 * step)
-        elif eq.iterations <= 8:
+        elif eq.iterations <= 15:
             step = min(settings.step_max, 1.5 * step)
     return records, stop, solver
 
