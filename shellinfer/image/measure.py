@@ -98,7 +98,8 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
     if img.ndim != 2:
         raise MeasurementError(f"{file}: expected a grey image, got shape {img.shape}")
     rng = rng if rng is not None else np.random.default_rng(0)
-    span = float(np.percentile(img, 99.9) - np.percentile(img, 0.1))
+    lo, hi = np.percentile(img, [0.1, 99.9])  # one partition of the full image for both
+    span = float(hi - lo)
     if not span > 0:
         raise MeasurementError(f"{file}{_pg(page)}: no capsule found (the image is uniform)")
     cands, _, _ = find_candidates(img)

@@ -50,12 +50,12 @@ def working_copy(img: np.ndarray, max_side: int = WORK_SIDE):
 
 
 def fit_background(img: np.ndarray, degree: int = 3, n_iter: int = 8):
-    """Smooth background (polynomial surface, degree 3) and robust scatter of the pixels about it.
+    """Smooth background (polynomial surface, degree 3).
 
     Fitted on a <= 96 x 96 grid of local medians; grid cells further than 2.5 robust sigmas from the
     current surface are excluded and the fit repeated (sigma clipping), so objects covering less than
-    about half of the field do not bias it. Returns (background at img's shape, sigma, background mask
-    on the coarse grid).
+    about half of the field do not bias it. Returns (background at img's shape, background mask on the
+    coarse grid). The detector measures its own scatter (on the smoothed image, see find_candidates).
     """
     import cv2
 
@@ -84,12 +84,7 @@ def fit_background(img: np.ndarray, degree: int = 3, n_iter: int = 8):
         coef = np.linalg.solve(Ak.T @ Ak + 1e-9 * np.eye(A.shape[1]), Ak.T @ z[keep])
     bg_small = (A @ coef).reshape(h, w).astype(np.float32)
     bg = cv2.resize(bg_small, (W, H), interpolation=cv2.INTER_LINEAR)
-    res = (img - bg)
-    # Robust pixel scatter about the background, at the pixel scale, on the background cells.
-    mask_full = cv2.resize(keep.reshape(h, w).astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST).astype(bool)
-    vals = res[mask_full] if mask_full.sum() > 100 else res.ravel()
-    sig = 1.4826 * np.median(np.abs(vals - np.median(vals)))
-    return bg, float(sig), keep.reshape(h, w)
+    return bg, keep.reshape(h, w)
 
 
 def _otsu(values: np.ndarray) -> float:
@@ -112,14 +107,16 @@ def find_candidates(img: np.ndarray, *, min_radius_px: float = 8.0):
     work, s = working_copy(img)
     H, W = work.shape
     sm = cv2.GaussianBlur(work, (0, 0), 1.0)
-    bg, _, _ = fit_background(sm)
-    res = sm - bg
+    bg, _ = fit_background(sm)
+    ares = np.abs(sm - bg)
     # Scatter of the smoothed image about the background (on pixels near the background level).
-    core = np.abs(res) < 3 * (1.4826 * np.median(np.abs(res)) + 1e-12)
-    sig = 1.4826 * np.median(np.abs(res[core])) if core.sum() > 100 else 1.4826 * np.median(np.abs(res))
-    span = float(np.percentile(work, 99.9) - np.percentile(work, 0.1))
+    mad = np.median(ares)
+    core = ares < 3 * (1.4826 * mad + 1e-12)
+    sig = 1.4826 * np.median(ares[core]) if core.sum() > 100 else 1.4826 * mad
+    lo, hi = np.percentile(work, [0.1, 99.9])  # one partition for both
+    span = float(hi - lo)
     sig = max(sig, 1e-4 * span, 1e-12)
-    D = np.abs(res) / sig
+    D = ares / sig
     t = max(4.0, 0.5 * _otsu(np.clip(D, 0, np.percentile(D, 99.9))))
     mask = (D > t).astype(np.uint8)
     k = max(3, int(round(min(H, W) / 200)) | 1)

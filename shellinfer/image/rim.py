@@ -66,7 +66,8 @@ def sphere_profile(P: np.ndarray, rho: np.ndarray) -> np.ndarray:
     leaves narrow rim lines and steps as residuals.
     """
     nz = np.sqrt(np.clip(1.0 - rho ** 2, 1e-3, 1.0))
-    m = np.nanmedian(P, axis=0)
+    # nanmedian works column by column in Python; without NaN (the usual case) median is the same.
+    m = np.median(P, axis=0) if np.isfinite(P).all() else np.nanmedian(P, axis=0)
     ok = np.isfinite(m)
     if ok.sum() < 10:
         return np.zeros(P.shape[1])
@@ -86,7 +87,7 @@ def feature_map(P: np.ndarray, lo: int = 0) -> np.ndarray:
     from scipy.ndimage import gaussian_filter1d
 
     valid = np.isfinite(P)
-    fill = np.where(valid, P, np.nanmedian(P) if valid.any() else 0.0)
+    fill = P if valid.all() else np.where(valid, P, np.nanmedian(P) if valid.any() else 0.0)
     # Along the rim (about 1.5 degrees), against noise; corners of W <= 30 (12 degree periods) survive.
     Pa = gaussian_filter1d(fill, 3.0, axis=0, mode="wrap")
     F = np.zeros_like(Pa)
@@ -121,7 +122,7 @@ def energy_map(P: np.ndarray, s: float = 2.0, blur_bins: float = 1.5) -> np.ndar
     from scipy.ndimage import gaussian_filter1d
 
     valid = np.isfinite(P)
-    fill = np.where(valid, P, np.nanmedian(P) if valid.any() else 0.0)
+    fill = P if valid.all() else np.where(valid, P, np.nanmedian(P) if valid.any() else 0.0)
     Pa = gaussian_filter1d(fill, 3.0, axis=0, mode="wrap")
     d1 = gaussian_filter1d(Pa, s, axis=1, order=1, mode="nearest") * s
     d2 = gaussian_filter1d(Pa, s, axis=1, order=2, mode="nearest") * s * s
@@ -132,29 +133,43 @@ def best_path(Z: np.ndarray, kmax: int, penalty: float = 0.3):
     """Closed path maximising sum Z[i, r_i] - penalty sum |r_{i+1} - r_i|, |r_{i+1} - r_i| <= kmax.
 
     Closure is approximated by running over 1.5 turns and keeping the middle turn.
-    Returns (path bins (n_phi,), mean Z along it).
+    Z is one map (n_phi, n_r) or a stack (B, n_phi, n_r) searched together (one pass of the recursion
+    for all of them: the per-step cost is Python overhead, not arithmetic).
+    Returns (path bins (n_phi,), mean Z along it), or arrays (B, n_phi) and (B,) for a stack.
     """
-    n, m = Z.shape
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    single = Z.ndim == 2
+    Zb = Z[None] if single else Z
+    B, n, m = Zb.shape
     q = n // 4
     order = np.concatenate([np.arange(n - q, n), np.arange(n), np.arange(q)])
     shifts = np.arange(-kmax, kmax + 1)
     cost = penalty * np.abs(shifts)
-    S = Z[order[0]].copy()
-    back = np.empty((len(order), m), np.int16)
+    ib = np.arange(B)[:, None]
+    im = np.arange(m)[None, :]
+    back = np.empty((len(order), B, m), np.int16)
     back[0] = 0
-    pad = np.full(kmax, -np.inf)
+    # Padded score row: window d of column j is S[j + shifts[d]] (-inf outside), as np.stack of the
+    # shifted copies did; argmax over the last axis keeps the first best shift, as before.
+    Sp = np.full((B, m + 2 * kmax), -np.inf)
+    Sp[:, kmax:kmax + m] = Zb[:, order[0]]
+    win = sliding_window_view(Sp, 2 * kmax + 1, axis=1)  # (B, m, 2 kmax + 1), a view on Sp
     for t in range(1, len(order)):
-        Sp = np.concatenate([pad, S, pad])
-        cand = np.stack([Sp[kmax + d: kmax + d + m] for d in shifts]) - cost[:, None]
-        j = np.argmax(cand, axis=0)
+        cand = win - cost
+        j = np.argmax(cand, axis=2)
         back[t] = shifts[j]
-        S = cand[j, np.arange(m)] + Z[order[t]]
-    path = np.empty(len(order), int)
-    path[-1] = int(np.argmax(S))
+        Sp[:, kmax:kmax + m] = cand[ib, im, j] + Zb[:, order[t]]
+    S = Sp[:, kmax:kmax + m]
+    path = np.empty((B, len(order)), int)
+    path[:, -1] = np.argmax(S, axis=1)
     for t in range(len(order) - 1, 0, -1):
-        path[t - 1] = path[t] + back[t, path[t]]
-    mid = path[q:q + n]
-    return mid, float(np.mean(Z[np.arange(n), mid]))
+        path[:, t - 1] = path[:, t] + back[t, ib[:, 0], path[:, t]]
+    mid = path[:, q:q + n]
+    score = np.mean(Zb[ib, np.arange(n)[None, :], mid], axis=1)
+    if single:
+        return mid[0], float(score[0])
+    return mid, score
 
 
 def _prominence(Z, path, half=6):
@@ -192,15 +207,16 @@ def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.
     Pf = Pf[:, pad:]
     arc = 2 * np.pi * r_hi / len(phi) / dr
     kmax = int(np.ceil(2.0 * arc)) + 1
-    path, score = best_path(Z, kmax)
-    nulls, null_proms = [], []
+    # The map and its three azimuth-scrambled copies (the null) go through one batched search.
+    stack = [Z]
     for _ in range(3):
         shift = rng.integers(0, n_r, size=len(phi))
         idx = (np.arange(n_r)[None, :] + shift[:, None]) % n_r
-        Zs = np.take_along_axis(Z, idx, axis=1)
-        pth, sc = best_path(Zs, kmax)
-        nulls.append(sc)
-        null_proms.append(_prominence(Zs, pth))
+        stack.append(np.take_along_axis(Z, idx, axis=1))
+    paths, scores = best_path(np.stack(stack), kmax)
+    path, score = paths[0], float(scores[0])
+    nulls = [float(sc) for sc in scores[1:]]
+    null_proms = [_prominence(Zs, pth) for Zs, pth in zip(stack[1:], paths[1:])]
     null = float(np.mean(nulls))
     null_prom = float(np.mean(null_proms))
     prominence = _prominence(Z, path)
