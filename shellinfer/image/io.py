@@ -10,7 +10,6 @@ half-decoded image or a decoder warning.
 from __future__ import annotations
 
 import logging
-import os
 import struct
 from pathlib import Path
 
