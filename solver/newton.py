@@ -37,6 +37,7 @@ class NewtonSettings:
                                   # the settling of a dimple sliding over the mesh)
     neutral_rel: float = 2e-7    # inertia counts tangent eigenvalues below -neutral_rel * mean diag(A)
     max_escapes: int = 6
+    escape_every: int = 10       # eigenvector kick after this many regularised iterations
     max_step_edges: float = 2.0  # cap on a vertex's displacement per damped iteration (edges)
     backend: str = "auto"        # "auto" (PARDISO if installed) or "scipy"
 
@@ -207,6 +208,19 @@ class NewtonSolver:
                 x = xn
                 continue
             mu = mu0
+            if saddle and damped >= s.escape_every and damped % s.escape_every == 0 \
+                    and escapes < s.max_escapes:
+                # Stuck near an unstable branch (e.g. the bowl at the second buckling): kick
+                # along the lowest tangent eigenvector instead of creeping with shifted steps.
+                w, v = self._lowest(x, a_data, gV, rng, self._tangent_preconditioner(a_data, gV, scale))
+                xn = self._escape(x, v, v_target, model.energy(x))
+                damped += 1
+                if xn is not None:
+                    escapes += 1
+                    self.escapes += 1
+                    log.debug("escape from the regularised regime (eigenvalue %.3g)", w)
+                    x = xn
+                    continue
             if saddle:
                 solve, mu = self._positive_shift(a_data, gV, mu0, scale)
                 damped += 1
