@@ -136,19 +136,6 @@ class KKTSolver:
             self.seconds += time.perf_counter() - t0
 
 
-def rigid_modes(x: np.ndarray) -> np.ndarray:
-    """(3N, 6) orthonormal basis of infinitesimal translations and rotations at x."""
-    c = x - x.mean(axis=0)
-    n = len(x)
-    B = np.zeros((3 * n, 6))
-    for k in range(3):
-        B[k::3, k] = 1.0
-    for k, axis in enumerate(np.eye(3)):
-        B[:, 3 + k] = np.cross(axis, c).ravel()
-    q, _ = np.linalg.qr(B)
-    return q
-
-
 def lowest_projected_eigenpair(A, constraints, precondition, rng, v0=None, tol=None, maxiter=80):
     """Smallest eigenvalue/vector of A on {C^T v = 0} by LOBPCG. ``precondition(v)`` should
     approximate the inverse of A on that space and be positive definite there (a bordered

@@ -17,9 +17,6 @@ from .energy.quadform import rest_metric, trace_vectors
 from .material import Material
 from .mesh import ReferenceGeometry, build_reference
 
-# Local 9 face DOFs (v0, v1, v2) are the first 9 of the 18 stencil DOFs.
-_FACE_IN_STENCIL = np.arange(9)
-
 
 @dataclass(frozen=True, eq=False)
 class ShellModel:
@@ -83,7 +80,7 @@ class ShellModel:
 
     def derivatives(self, x: np.ndarray, *, hessian: bool = True):
         """Energy, gradient, volume, volume gradient, and (if asked) the Hessians as
-        ``(E, gE, V, gV, H_E, H_V, H_gn)``; H_gn is the PSD Gauss-Newton part of H_E."""
+        ``(E, gE, V, gV, H_E, H_V)``; H_E and H_V share the geometry's fixed pattern."""
         g = self.geometry
         F = len(g.faces)
         e_s, gs, hs = stretching.energy_grad_hess(x, g.faces, self.alpha0, self.C_stretch, hessian=hessian)
@@ -96,20 +93,14 @@ class ShellModel:
         locv[:, :9] = gv
         gV = self._scatter_vec(locv)
         if not hessian:
-            return e_s + e_b, gE, V, gV, None, None, None
+            return e_s + e_b, gE, V, gV, None, None
         H = hb
         H[:, :9, :9] += hs
         HE = self._scatter_mat(H)
         Hv18 = np.zeros((F, 18, 18))
         Hv18[:, :9, :9] = hv
         HV = self._scatter_mat(Hv18)
-        return e_s + e_b, gE, V, gV, HE, HV, None
-
-    def gauss_newton(self, x: np.ndarray) -> sp.csc_matrix:
-        g = self.geometry
-        H = bending.gauss_newton_hessian(x, g.stencil, self.K_bend)
-        H[:, :9, :9] += stretching.gauss_newton_hessian(x, g.faces, self.C_stretch)
-        return self._scatter_mat(H)
+        return e_s + e_b, gE, V, gV, HE, HV
 
 
 def build_model(material: Material, vertices: int) -> ShellModel:

@@ -33,8 +33,6 @@ class NewtonSettings:
     gtol: float = 1e-6           # projected force density / DeltaP_Landau
     vtol: float = 1e-10          # |V - V_t| / V_0
     max_iter: int = 200
-    soft_shift_rel: float = 0.0   # optional Levenberg-Marquardt shift while res >= 1e-2 (off: slows
-                                  # the settling of a dimple sliding over the mesh)
     neutral_rel: float = 2e-7    # inertia counts tangent eigenvalues below -neutral_rel * mean diag(A)
     max_escapes: int = 6
     escape_every: int = 10       # eigenvector kick after this many regularised iterations
@@ -151,7 +149,7 @@ class NewtonSolver:
         damped = 0  # consecutive iterations in the regularised (saddle) regime
         for it in range(1, max_iter + 1):
             t0 = time.perf_counter()
-            E, gE, V, gV, HE, HV, _ = model.derivatives(x)
+            E, gE, V, gV, HE, HV = model.derivatives(x)
             self.derivative_seconds += time.perf_counter() - t0
             lam = float(gE @ gV / (gV @ gV))
             r = gE - lam * gV
@@ -226,11 +224,6 @@ class NewtonSolver:
                 damped += 1
             else:
                 damped = 0
-                if res >= 1e-2 and s.soft_shift_rel > 0:
-                    # Far from equilibrium: Levenberg-Marquardt shift, so that near-neutral modes
-                    # (a dimple sliding over the discrete sphere) do not get huge Newton steps.
-                    mu = s.soft_shift_rel * scale
-                    solve, _ = self.kkt.factor(a_data, gV, mu)
             d = solve(np.concatenate([-r, [-c]]))[:n].reshape(x.shape)
             if not np.all(np.isfinite(d)):
                 break

@@ -73,7 +73,7 @@ def energy(x, stencil, s0, K):
 
 if HAVE_NUMBA:
     @numba.njit(cache=True, nogil=True)
-    def _assemble_faces(K, sigma, gs, hs, dofmap, gauss_newton_only):
+    def _assemble_faces(K, sigma, gs, hs, dofmap):
         """H_f = G^T K G + sum_i sigma_i h_i (per face, 18 x 18); gradient G^T sigma."""
         F = K.shape[0]
         H = np.zeros((F, 18, 18))
@@ -101,15 +101,14 @@ if HAVE_NUMBA:
                     for i in range(3):
                         acc += G[i, a] * KG[i, b]
                     H[f, a, b] = acc
-            if not gauss_newton_only:
-                for i in range(3):
-                    si = sigma[f, i]
-                    for a in range(12):
-                        da = dofmap[i, a]
-                        for b in range(12):
-                            db = dofmap[i, b]
-                            if db >= da:
-                                H[f, da, db] += si * hs[3 * f + i, a, b]
+            for i in range(3):
+                si = sigma[f, i]
+                for a in range(12):
+                    da = dofmap[i, a]
+                    for b in range(12):
+                        db = dofmap[i, b]
+                        if db >= da:
+                            H[f, da, db] += si * hs[3 * f + i, a, b]
             for a in range(18):
                 for b in range(a + 1, 18):
                     H[f, b, a] = H[f, a, b]
@@ -124,7 +123,7 @@ def energy_grad_hess(x, stencil, s0, K, *, hessian=True):
     sigma = np.einsum("fab,fb->fa", K, ds)
     E = 0.5 * float(np.einsum("fa,fa->", ds, sigma))
     if HAVE_NUMBA and hessian:
-        g, H = _assemble_faces(K, sigma, gs, hs, _DOF, False)
+        g, H = _assemble_faces(K, sigma, gs, hs, _DOF)
         return E, g, H
     G = np.zeros((F, 3, 18))
     gs = gs.reshape(F, 3, 12)
@@ -138,18 +137,6 @@ def energy_grad_hess(x, stencil, s0, K, *, hessian=True):
     for i in range(3):
         H[:, _DOF[i][:, None], _DOF[i][None, :]] += hs[:, i]
     return E, g, H
-
-
-def gauss_newton_hessian(x, stencil, K):
-    F = len(stencil)
-    _, gs, hs = midedge_s_derivatives(_stacked(x, stencil))
-    if HAVE_NUMBA:
-        return _assemble_faces(K, np.zeros((F, 3)), gs, hs, _DOF, True)[1]
-    G = np.zeros((F, 3, 18))
-    gs = gs.reshape(F, 3, 12)
-    for i in range(3):
-        G[:, i, _DOF[i]] = gs[:, i]
-    return np.einsum("fai,fab,fbj->fij", G, K, G)
 
 
 def mean_curvature(x, stencil, faces):

@@ -65,9 +65,3 @@ def energy_grad_hess(x, faces, alpha0, C, *, hessian=True):
         return E, g, None
     H = np.einsum("fai,fab,fbj->fij", J, C, J) + np.einsum("fa,aij->fij", sigma, _HA)
     return E, g, H
-
-
-def gauss_newton_hessian(x, faces, C):
-    """PSD part J^T C J (no stress stiffness), a safe preconditioner."""
-    _, J = metric(x, faces)
-    return np.einsum("fai,fab,fbj->fij", J, C, J)

@@ -44,7 +44,7 @@ def test_local_gradient_and_hessian_match_finite_differences(model, term):
 
 def test_assembled_gradient_and_hessian(model):
     x = _deformed(model, seed=2)
-    E, gE, V, gV, HE, HV, _ = model.derivatives(x)
+    E, gE, V, gV, HE, HV = model.derivatives(x)
     d = np.random.default_rng(3).standard_normal(x.size)
     eps = 1e-6
     xp, xm = x + eps * d.reshape(x.shape), x - eps * d.reshape(x.shape)
