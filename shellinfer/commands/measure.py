@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 log = logging.getLogger(__name__)
@@ -28,17 +26,9 @@ def register(subparsers):
 def _write_csv(rows, path: Path):
     import pandas as pd
 
-    df = pd.DataFrame(rows)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        df.to_csv(tmp, index=False)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    from ..fileio import atomic_write_bytes
+
+    atomic_write_bytes(path, pd.DataFrame(rows).to_csv(index=False).encode())
 
 
 def run(args) -> int:

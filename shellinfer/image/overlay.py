@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import MeasurementError
+from ..fileio import atomic_write_bytes
 
 
 def _to_bgr8(img: np.ndarray) -> np.ndarray:
@@ -68,17 +68,7 @@ def write_overlay(image_path_or_array, measurements, out_png, *, page: int = 0) 
         org = (int(m.capsule_x_px - m.capsule_radius_px), int(max(12, m.capsule_y_px - m.capsule_radius_px - 6)))
         cv2.putText(vis, label, org, cv2.FONT_HERSHEY_SIMPLEX, 0.5 * fs, (255, 255, 0), lw, cv2.LINE_AA)
     out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
     ok, buf = cv2.imencode(".png", vis)
     if not ok:
         raise MeasurementError(f"{out}: cannot encode the overlay PNG")
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=".overlay-", suffix=".png")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(buf.tobytes())
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return out
+    return atomic_write_bytes(out, buf.tobytes())

@@ -5,13 +5,12 @@ from __future__ import annotations
 import io
 import json
 import logging
-import os
-import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
+from ..fileio import atomic_write_bytes
 from .. import __version__
 from ..errors import InputError
 from .sampler import ChainRun, Problem, SamplerSettings, run_chain
@@ -182,23 +181,6 @@ def load_chain(path, problem: Problem) -> ChainRun:
     if names != problem.names:
         raise InputError(f"the chain in {path} samples {names}, this problem needs {problem.names}")
     return run
-
-
-def atomic_write_bytes(path, data: bytes) -> None:
-    path = os.fspath(path)
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file ordinary permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _json_default(obj):

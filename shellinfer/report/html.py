@@ -9,7 +9,8 @@ from datetime import datetime, timezone
 import numpy as np
 
 from .. import __version__
-from ..inference.posterior import LABELS, UNITS, atomic_write_bytes
+from ..fileio import atomic_write_bytes
+from ..inference.posterior import LABELS, UNITS
 from .figures import corner_figure, figure_png_base64, folds_predictive_figure, poisson_figure, trace_figure
 
 CITATION = (

@@ -19,9 +19,7 @@ import io
 import json
 import logging
 import math
-import os
 import platform
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from .. import __version__
+from ..fileio import atomic_write_bytes  # noqa: F401  (re-exported for assemble, laws)
 from ..errors import TableError
 from .grid import RunSpec, edge_over_sqrt_dr, mesh_edge_over_r
 from .schema import SUMMARY_KEYS, normalise_trajectory
@@ -89,22 +88,6 @@ def jsonable(value):
 
 def canonical_json(obj) -> bytes:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically: temporary file in the same directory, fsync, os.replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def parquet_bytes(frame: pd.DataFrame) -> bytes:
