@@ -126,8 +126,14 @@ class NewtonSolver:
                     best_e, best_x = e, xp
         return best_x
 
+    def _kick(self, x, a_data, gV, v_target, rng, scale):
+        """Lowest tangent eigenvector, then the escape along it (None: no lower energy found)."""
+        w, v = self._lowest(x, a_data, gV, rng, self._tangent_preconditioner(a_data, gV, scale))
+        log.debug("escape: lowest tangent eigenvalue %.3g (scale %.3g)", w, scale)
+        return self._escape(x, v, v_target, self.model.energy(x))
+
     def _tangent_preconditioner(self, a_data, gV, scale):
-        solve, mu = self._positive_shift(a_data, gV, 1e-6 * scale, scale)
+        solve, _ = self._positive_shift(a_data, gV, 1e-6 * scale, scale)
         n = self.model.n_dof
         return lambda v: solve(np.concatenate([v, [0.0]]))[:n]
 
@@ -180,7 +186,6 @@ class NewtonSolver:
                 _, n_neg_tol = self.kkt.factor(a_data, gV, s.neutral_rel * scale)
                 if n_neg_tol == 1:
                     n_neg = 1
-            mu0 = 0.0
             converged = res < s.gtol and abs(c) < s.vtol * V0
             if n_neg is None and converged:
                 # No inertia from the fallback: probe the lowest tangent-space eigenvalue.
@@ -194,9 +199,7 @@ class NewtonSolver:
                 self.iterations += it
                 return Equilibrium(x, lam, True, n_neg == 1 if n_neg is not None else None, n_neg, it, escapes, res)
             if saddle and converged:
-                w, v = self._lowest(x, a_data, gV, rng, self._tangent_preconditioner(a_data, gV, scale))
-                xn = self._escape(x, v, v_target, model.energy(x)) if escapes < s.max_escapes else None
-                log.debug("escape %d: lowest tangent eigenvalue %.3g (scale %.3g)", escapes + 1, w, scale)
+                xn = self._kick(x, a_data, gV, v_target, rng, scale) if escapes < s.max_escapes else None
                 if xn is None:
                     # A saddle no tried amplitude leaves (marginal mode): report it as such.
                     self.iterations += it
@@ -205,22 +208,20 @@ class NewtonSolver:
                 self.escapes += 1
                 x = xn
                 continue
-            mu = mu0
+            mu = 0.0
             if saddle and damped >= s.escape_every and damped % s.escape_every == 0 \
                     and escapes < s.max_escapes:
                 # Stuck near an unstable branch (e.g. the bowl at the second buckling): kick
                 # along the lowest tangent eigenvector instead of creeping with shifted steps.
-                w, v = self._lowest(x, a_data, gV, rng, self._tangent_preconditioner(a_data, gV, scale))
-                xn = self._escape(x, v, v_target, model.energy(x))
+                xn = self._kick(x, a_data, gV, v_target, rng, scale)
                 damped += 1
                 if xn is not None:
                     escapes += 1
                     self.escapes += 1
-                    log.debug("escape from the regularised regime (eigenvalue %.3g)", w)
                     x = xn
                     continue
             if saddle:
-                solve, mu = self._positive_shift(a_data, gV, mu0, scale)
+                solve, mu = self._positive_shift(a_data, gV, 0.0, scale)
                 damped += 1
             else:
                 damped = 0

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .deflate import DeflationSettings, deflate, transitions
+from .deflate import DeflationSettings, EquilibriumRecord, deflate, transitions
 from .linalg import backend_name
 from .material import Material
 from .mesh import default_vertices, icosphere_subdivisions, ICOSPHERE_VERTICES
@@ -40,6 +40,8 @@ class SimulationResult:
 
 
 def _atomic_write(path: Path, data: bytes):
+    """Temporary file + fsync + os.replace (the solver does not import shellinfer.fileio:
+    it needs nothing from the rest of the package)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -47,6 +49,9 @@ def _atomic_write(path: Path, data: bytes):
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -147,8 +152,6 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     finally:
         if bar is not None:
             bar.close()
-    from .deflate import EquilibriumRecord
-
     recs = [EquilibriumRecord(**r) for r in rows]
     wall = time.perf_counter() - t0
     summary = summary_dict(recs, stop, wall, solver)
