@@ -36,6 +36,7 @@ class DeflationSettings:
     perturbation: float = 0.01    # radial noise amplitude, in mean edge lengths
     seed: int = 0
     sphere_max_iter: int = 30     # Newton iterations allowed on the spherical branch
+    hold_dimple: bool = True      # after buckling, fix the dimple's position (newton.py)
     newton: NewtonSettings = field(default_factory=NewtonSettings)
 
 
@@ -65,6 +66,8 @@ class EquilibriumRecord:
     newton_iterations: int
     escapes: int
     residual: float
+    hold_force: float
+    pin_reaction: float
     converged: bool
     wall_seconds: float
 
@@ -116,7 +119,8 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             folds_candidate=ob.folds_candidate, fold_snr=ob.fold_snr, rim_convexity=ob.rim_convexity,
             n_dimples=ob.n_dimples, rim_radius_over_r=ob.rim_radius_over_r, rim_angle_rad=ob.rim_angle_rad,
             depth_over_r=ob.depth_over_r, stable=eq.stable, newton_iterations=eq.iterations,
-            escapes=eq.escapes, residual=eq.residual, converged=eq.converged,
+            escapes=eq.escapes, residual=eq.residual, hold_force=eq.hold_force,
+            pin_reaction=eq.pin_reaction, converged=eq.converged,
             wall_seconds=time.perf_counter() - t_start)
         records.append(rec)
         if on_equilibrium is not None:
@@ -144,15 +148,20 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         else:
             x_pred = x_last
         v_t = V0 * (1.0 - dv_new)
-        x_pred = model.project_volume(x_pred, v_t)
         spherical = records[-1].state == "spherical"
+        if spherical:
+            solver.release_dimple()
+        x_pred = solver.project(x_pred, v_t)
         eq = solver.solve(x_pred, v_t, rng, max_iter=settings.sphere_max_iter if spherical else None,
                           stop_on_saddle=spherical)
         if spherical and not (eq.converged and eq.stable is not False):
             # The spherical branch is lost (unstable or gone): start from Pogorelov's
             # mirror-buckled shape of the same volume, an isometry of the rest sphere except
             # on its rim, with its axis drawn from the seeded generator.
-            eq_b = solver.solve(model.project_volume(mirror_buckled(model, v_t, buckle_axis), v_t), v_t, rng)
+            x_b = model.project_volume(mirror_buckled(model, v_t, buckle_axis), v_t)
+            if settings.hold_dimple:
+                solver.hold_dimple(x_b, buckle_axis)
+            eq_b = solver.solve(x_b, v_t, rng)
             if eq_b.converged:
                 eq = eq_b
         if not eq.converged:

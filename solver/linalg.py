@@ -1,15 +1,16 @@
 """Sparse symmetric-indefinite solves of the bordered (KKT) system of a Newton step.
 
 At imposed volume the Newton step solves
-    [ A + mu I   gV ] [dx]   [ -r ]
-    [ gV^T       0  ] [ m] = [ -c ]
-with A = H_E - lambda H_V the exact Hessian of the Lagrangian. A is indefinite on stable
-states after buckling (the volume constraint stabilises them), so the whole bordered matrix
-is factorised by a symmetric-indefinite sparse LDL^T with pivoting: MKL PARDISO (pypardiso,
-mtype -2). By Sylvester's law of inertia its number of negative pivots is
-1 + the number of negative eigenvalues of A on the constraint's tangent space: exactly 1 on
-a stable equilibrium, more on a saddle. Without pypardiso, scipy's SuperLU solves the same
-system (slower) and reports no inertia (None); stability is then checked by LOBPCG.
+    [ A + mu I   G ] [dx]   [ -r ]
+    [ G^T        0 ] [ m] = [ -c ]
+with A = H_E - lambda H_V the exact Hessian of the Lagrangian and G the k constraint
+gradients (the volume's, and after buckling two linear ones that hold the dimple in place).
+A is indefinite on stable states after buckling (the volume constraint stabilises them),
+so the whole bordered matrix is factorised by a symmetric-indefinite sparse LDL^T with
+pivoting: MKL PARDISO (pypardiso, mtype -2). By Sylvester's law of inertia its number of
+negative pivots is k + the number of negative eigenvalues of A on the constraints' tangent
+space: exactly k on a stable equilibrium, more on a saddle. Without pypardiso, scipy's
+SuperLU solves the same system (slower) and reports no inertia (None); stability is then checked by LOBPCG.
 """
 
 from __future__ import annotations
@@ -39,20 +40,22 @@ def backend_name(prefer: str = "auto") -> str:
 
 class BorderedPattern:
     """Fixed upper-triangular CSR pattern of the bordered matrix, from the (symmetric,
-    CSC) Hessian pattern; ``assemble`` only fills data."""
+    CSC) Hessian pattern and k dense constraint columns; ``assemble_upper`` only fills data."""
 
-    def __init__(self, indptr: np.ndarray, indices: np.ndarray, pinned: np.ndarray):
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray, pinned: np.ndarray, k: int = 1):
         n = len(indptr) - 1
         self.n = n
+        self.k = k
         self.pinned = np.asarray(pinned, dtype=np.int64)
         # Symmetric pattern: CSC arrays read as CSR give the same matrix. Row i = column i.
         row = np.repeat(np.arange(n), np.diff(indptr))
         upper = indices >= row
         self.h_src = np.nonzero(upper)[0]           # entries of A.data kept (upper part)
-        counts = np.bincount(row[upper], minlength=n) + 1  # + border column n
-        k_indptr = np.zeros(n + 2, dtype=np.int64)
+        counts = np.bincount(row[upper], minlength=n) + k  # + border columns n .. n+k-1
+        k_indptr = np.zeros(n + k + 1, dtype=np.int64)
         k_indptr[1:n + 1] = np.cumsum(counts)
-        k_indptr[n + 1] = k_indptr[n] + 1            # row n: only (n, n)
+        # Rows n .. n+k-1: only their (structurally zero) diagonal, which PARDISO needs.
+        k_indptr[n + 1:] = k_indptr[n] + np.arange(1, k + 1)
         nnz = int(k_indptr[-1])
         k_indices = np.empty(nnz, dtype=np.int32)
         # Position of each kept entry: its row's start + its rank within the row.
@@ -60,9 +63,10 @@ class BorderedPattern:
         rank = np.arange(len(r_up)) - np.searchsorted(r_up, r_up)
         self.h_dst = k_indptr[r_up] + rank
         k_indices[self.h_dst] = indices[upper]
-        self.border_dst = k_indptr[1:n + 1] - 1
-        k_indices[self.border_dst] = n
-        k_indices[nnz - 1] = n
+        # border_dst[i, j]: entry (i, n + j)
+        self.border_dst = (k_indptr[1:n + 1] - k)[:, None] + np.arange(k)[None, :]
+        k_indices[self.border_dst] = n + np.arange(k)[None, :]
+        k_indices[k_indptr[n]:] = n + np.arange(k)
         diag = np.nonzero(indices[upper] == r_up)[0]
         if len(diag) != n:
             raise ValueError("Hessian pattern lacks diagonal entries")
@@ -75,16 +79,19 @@ class BorderedPattern:
         self.indptr = k_indptr.astype(np.int32)
         self.indices = k_indices
 
-    def assemble_upper(self, a_data: np.ndarray, g: np.ndarray, mu: float) -> sp.csr_matrix:
+    def assemble_upper(self, a_data: np.ndarray, G: np.ndarray, mu: float) -> sp.csr_matrix:
+        """G: the constraint gradients, shape (n,) for one constraint or (n, k)."""
+        G = np.asarray(G).reshape(self.n, -1)
+        if G.shape[1] != self.k:
+            raise ValueError(f"pattern has {self.k} constraint columns, got {G.shape[1]}")
         data = np.zeros(len(self.indices))
         data[self.h_dst] = a_data[self.h_src]
         data[self.diag_dst] += mu
         data[self.h_dst[self.pin_entries]] = 0.0
         data[self.pin_diag] = self.pin_value
-        data[self.border_dst] = g
+        data[self.border_dst] = G
         data[self.border_dst[self.pinned]] = 0.0
-        # (n, n) stays an explicit structural zero; PARDISO needs the diagonal present.
-        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n + 1, self.n + 1))
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n + self.k, self.n + self.k))
 
 
 BorderedPattern.pin_value = 1.0
@@ -108,8 +115,10 @@ class KKTSolver:
             self._pardiso = ps
 
     def factor(self, a_data: np.ndarray, g: np.ndarray, mu: float):
-        """Returns (solve, n_negative); n_negative is None without PARDISO. The right-hand
-        side's pinned entries must be zero (they are returned as zero)."""
+        """Returns (solve, n_negative); n_negative is None without PARDISO. ``g``: the
+        constraint gradients, (n,) or (n, k); the right-hand side has n + k entries and its
+        pinned entries must be zero (they are returned as zero). On a stable state
+        n_negative = k (Sylvester: one negative pivot per independent constraint)."""
         t0 = time.perf_counter()
         self.factorizations += 1
         K = self.pattern.assemble_upper(a_data, g, mu)

@@ -10,6 +10,18 @@ energy at imposed volume and a cap on vertex displacements. A converged saddle (
 > 1) is left along its lowest tangent-space eigenvector (escape). Convergence: projected
 force density max_i |r_i| / A_i < gtol * DeltaP_Landau and |V - V_t| < vtol V_0. An
 unconverged state is reported as such, never recorded as an equilibrium.
+
+Dimple position (``hold_dimple``): on a continuous sphere a single dimple may sit anywhere
+(a neutral mode); on the icosphere it feels a weak lattice potential and drifts along it
+(measured: 3 edges in 150 Newton iterations at 10,242 vertices, fvk 6.06e4, each iteration
+moving ~0.05 edge because the step along that eigenvalue-1e-7 mode couples nonlinearly to
+stretching; the run then never meets the tolerance). Two linear constraints then fix the
+dipole moment of the radial displacement perpendicular to the dimple axis,
+    c_j(x) = sum_i A_i (x0_i . e_j) x0_i . (x_i - xbar),   j = 1, 2,
+(xbar the area-weighted centroid, so c_j is translation invariant), i.e. the dimple's
+position in the material frame. Their multipliers are the force the lattice exerts on the
+dimple; it is reported (``hold_force``, max force density over DeltaP_Landau) so that one
+can see it is small. The polygonal modes (azimuthal order W >= 2) are not constrained.
 """
 
 from __future__ import annotations
@@ -46,10 +58,12 @@ class Equilibrium:
     lam: float                   # dE/dV = -DeltaP
     converged: bool
     stable: bool | None          # None: not determined
-    n_negative: int | None       # negative pivots of the bordered matrix (1 when stable)
+    n_negative: int | None       # negative pivots of the bordered matrix (k when stable)
     iterations: int
     escapes: int
     residual: float              # projected force density / DeltaP_Landau
+    hold_force: float = 0.0      # dimple-holding reaction: max force density / DeltaP_Landau
+    pin_reaction: float = 0.0    # gauge pins' reaction to its torque, same units (vertex forces)
 
 
 class NewtonSolver:
@@ -61,8 +75,12 @@ class NewtonSolver:
         self.settings = settings
         g = model.geometry
         self.pinned = gauge_dofs(g.x0)
-        self.kkt = KKTSolver(BorderedPattern(g.hess_indptr, g.hess_indices, self.pinned), settings.backend)
+        self._kkts = {1: KKTSolver(BorderedPattern(g.hess_indptr, g.hess_indices, self.pinned), settings.backend)}
+        self.kkt = self._kkts[1]
+        self.hold = None       # (C (n, 2), targets (2,)) of the dimple-position constraints
         self.dof_area = np.repeat(g.vertex_areas(), 3)
+        self._free_mask = np.ones(g.n_dof, dtype=bool)
+        self._free_mask[self.pinned] = False
         self.h = g.mean_edge_length
         self._mu_pd = None     # last shift that made the tangent-space Hessian positive
         self._eigvec = None
@@ -72,11 +90,68 @@ class NewtonSolver:
         self.eig_checks = 0
         self.derivative_seconds = 0.0
 
+    @property
+    def factorizations(self) -> int:
+        return sum(k.factorizations for k in self._kkts.values())
+
+    @property
+    def factor_seconds(self) -> float:
+        return sum(k.seconds for k in self._kkts.values())
+
+    @property
+    def n_constraints(self) -> int:
+        return 1 if self.hold is None else 3
+
+    def hold_dimple(self, x: np.ndarray, axis: np.ndarray):
+        """Fix the dimple's position in the material frame at its value in x (module doc)."""
+        g = self.model.geometry
+        x0, A = g.x0, g.vertex_areas()
+        axis = axis / np.linalg.norm(axis)
+        e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        cols = []
+        for e in (e1, np.cross(axis, e1)):
+            w = A * (x0 @ e)
+            m = (w[:, None] * x0).sum(0) / A.sum()  # the centroid term, translation invariance
+            cols.append((w[:, None] * x0 - A[:, None] * m[None, :]).ravel())
+        C = np.column_stack(cols)
+        self.hold = (C, C.T @ x.ravel())
+        if 3 not in self._kkts:
+            self._kkts[3] = KKTSolver(BorderedPattern(g.hess_indptr, g.hess_indices, self.pinned, k=3),
+                                      self.settings.backend)
+        self.kkt = self._kkts[3]
+        self._mu_pd = None
+        self._eigvec = None
+
+    def release_dimple(self):
+        self.hold = None
+        self.kkt = self._kkts[1]
+        self._mu_pd = None
+        self._eigvec = None
+
+    def _constraints(self, x, V, gV, v_target):
+        """Gradients G (n, k) and values c (k,) of the constraints at x."""
+        if self.hold is None:
+            return gV[:, None], np.array([V - v_target])
+        C, t = self.hold
+        return np.column_stack([gV, C]), np.concatenate([[V - v_target], C.T @ x.ravel() - t])
+
+    def project(self, x: np.ndarray, v_target: float, iterations: int = 3) -> np.ndarray:
+        """Onto the constraints (volume, and the dimple position when held): Gauss-Newton
+        along their gradients."""
+        if self.hold is None:
+            return self.model.project_volume(x, v_target, iterations)
+        for _ in range(iterations):
+            V, gV = self.model.volume_gradient(x)
+            G, c = self._constraints(x, V, gV, v_target)
+            x = x - (G @ np.linalg.solve(G.T @ G, c)).reshape(x.shape)
+        return x
+
     def residual(self, r: np.ndarray) -> float:
         return float((np.abs(r) / self.dof_area).max()) / self.model.material.landau_pressure
 
     def _energy_at_volume(self, x, v_target):
-        xp = self.model.project_volume(x, v_target)
+        xp = self.project(x, v_target)
         return self.model.energy(xp), xp
 
     def _matrix(self, a_data):
@@ -90,11 +165,12 @@ class NewtonSolver:
         return A.tocsc()
 
     def _positive_shift(self, a_data, gV, mu0, scale):
-        """Smallest tried mu >= mu0 with inertia 1; returns (solve, mu)."""
+        """Smallest tried mu >= mu0 with stable inertia; returns (solve, mu). gV: all the
+        constraint gradients (n, k)."""
         mu = max(mu0, self._mu_pd / 4.0) if self._mu_pd else 1e-6 * scale
         for _ in range(30):
             solve, n_neg = self.kkt.factor(a_data, gV, mu)
-            if n_neg == 1:
+            if n_neg == gV.shape[1]:
                 self._mu_pd = mu
                 return solve, mu
             mu *= 6.0
@@ -103,7 +179,8 @@ class NewtonSolver:
     def _lowest(self, x, a_data, gV, rng, precondition):
         t0 = time.perf_counter()
         n = self.model.n_dof
-        C = self._free(gV)[:, None]
+        C = gV.copy()
+        C[self.pinned] = 0.0
         w, v = lowest_projected_eigenpair(self._matrix(a_data), C, precondition, rng, v0=self._eigvec)
         self._eigvec = v
         self.eig_seconds += time.perf_counter() - t0
@@ -135,7 +212,8 @@ class NewtonSolver:
     def _tangent_preconditioner(self, a_data, gV, scale):
         solve, _ = self._positive_shift(a_data, gV, 1e-6 * scale, scale)
         n = self.model.n_dof
-        return lambda v: solve(np.concatenate([v, [0.0]]))[:n]
+        zeros = np.zeros(gV.shape[1])
+        return lambda v: solve(np.concatenate([v, zeros]))[:n]
 
     def solve(self, x: np.ndarray, v_target: float, rng: np.random.Generator, *,
               max_iter: int | None = None, stop_on_saddle: bool = False) -> Equilibrium:
@@ -155,22 +233,34 @@ class NewtonSolver:
         damped = 0  # consecutive iterations in the regularised (saddle) regime
         for it in range(1, max_iter + 1):
             t0 = time.perf_counter()
-            E, gE, V, gV, HE, HV = model.derivatives(x)
+            E, gE, V, gV1, HE, HV = model.derivatives(x)
             self.derivative_seconds += time.perf_counter() - t0
-            lam = float(gE @ gV / (gV @ gV))
-            r = gE - lam * gV
-            res = self.residual(r)  # all DOFs: the gauge reactions vanish at equilibrium
+            gV, c = self._constraints(x, V, gV1, v_target)  # gV: all constraint gradients (n, k)
+            k = gV.shape[1]
+            free = self._free_mask
+            mult = np.linalg.lstsq(gV[free], gE[free], rcond=None)[0]
+            lam = float(mult[0])
+            r = gE - gV @ mult
+            if k == 1:
+                res = self.residual(r)  # all DOFs: the gauge reactions vanish at equilibrium
+                hold_force = pin_reaction = 0.0
+            else:
+                # The dimple constraints are not rotation invariant: the pins take the torque
+                # of their reaction, which is part of the (reported) holding force.
+                # It is a few concentrated vertex forces (reported as pin_reaction).
+                pin_reaction = self.residual(r - self._free(r))
+                res = self.residual(self._free(r))
+                hold_force = self.residual(gV[:, 1:] @ mult[1:])
             r = self._free(r)
-            c = V - v_target
             a_data = HE.data - lam * HV.data
             scale = float(np.abs(HE.diagonal()).mean())
             if damped and damped % 4 and res > 1e-2 and self._mu_pd:
                 # Far from equilibrium in the regularised regime: go straight to the shifted
                 # factorisation (the unshifted inertia is re-checked every 4th iteration).
                 solve, n_neg_mu = self.kkt.factor(a_data, gV, self._mu_pd)
-                if n_neg_mu == 1:
+                if n_neg_mu == k:
                     damped += 1
-                    d = solve(np.concatenate([-r, [-c]]))[:n].reshape(x.shape)
+                    d = solve(np.concatenate([-r, -c]))[:n].reshape(x.shape)
                     x, trust, ok = self._damped_step(x, d, v_target, trust)
                     log.debug("it %d res %.2e damped mu %.3g trust %.2f ok %s", it, res, self._mu_pd, trust, ok)
                     if ok:
@@ -179,31 +269,32 @@ class NewtonSolver:
                     self._mu_pd *= 4.0
                     continue
             solve, n_neg = self.kkt.factor(a_data, gV, 0.0)
-            if n_neg is not None and n_neg > 1:
+            if n_neg is not None and n_neg > k:
                 # Neutral tolerance: tangent modes softer than neutral_rel * scale (the dimple
                 # sliding over the discrete sphere, ~1e-6 of the stiffness scale) do not make
                 # a state unstable; recount with that shift.
                 _, n_neg_tol = self.kkt.factor(a_data, gV, s.neutral_rel * scale)
-                if n_neg_tol == 1:
-                    n_neg = 1
-            converged = res < s.gtol and abs(c) < s.vtol * V0
+                if n_neg_tol == k:
+                    n_neg = k
+            converged = res < s.gtol and abs(c[0]) < s.vtol * V0 and np.all(np.abs(c[1:]) < s.vtol)
             if n_neg is None and converged:
                 # No inertia from the fallback: probe the lowest tangent-space eigenvalue.
                 w, v = self._lowest(x, a_data, gV, rng, self._tangent_preconditioner(a_data, gV, scale))
-                n_neg = 1 if w > -1e-6 * scale else 2
-            saddle = n_neg is not None and n_neg > 1
+                n_neg = k if w > -1e-6 * scale else k + 1
+            saddle = n_neg is not None and n_neg > k
             if saddle and stop_on_saddle:
                 self.iterations += it
-                return Equilibrium(x, lam, False, False, n_neg, it, escapes, res)
+                return Equilibrium(x, lam, False, False, n_neg, it, escapes, res, hold_force, pin_reaction)
             if converged and not saddle:
                 self.iterations += it
-                return Equilibrium(x, lam, True, n_neg == 1 if n_neg is not None else None, n_neg, it, escapes, res)
+                return Equilibrium(x, lam, True, n_neg == k if n_neg is not None else None, n_neg, it, escapes,
+                                   res, hold_force, pin_reaction)
             if saddle and converged:
                 xn = self._kick(x, a_data, gV, v_target, rng, scale) if escapes < s.max_escapes else None
                 if xn is None:
                     # A saddle no tried amplitude leaves (marginal mode): report it as such.
                     self.iterations += it
-                    return Equilibrium(x, lam, True, False, n_neg, it, escapes, res)
+                    return Equilibrium(x, lam, True, False, n_neg, it, escapes, res, hold_force, pin_reaction)
                 escapes += 1
                 self.escapes += 1
                 x = xn
@@ -225,7 +316,7 @@ class NewtonSolver:
                 damped += 1
             else:
                 damped = 0
-            d = solve(np.concatenate([-r, [-c]]))[:n].reshape(x.shape)
+            d = solve(np.concatenate([-r, -c]))[:n].reshape(x.shape)
             if not np.all(np.isfinite(d)):
                 break
             if not saddle and res < 1e-2:
@@ -244,7 +335,7 @@ class NewtonSolver:
                 break
             x = x_new
         self.iterations += it
-        return Equilibrium(x, lam, False, None, n_neg, it, escapes, res)
+        return Equilibrium(x, lam, False, None, n_neg, it, escapes, res, hold_force, pin_reaction)
 
     def _damped_step(self, x, d, v_target, trust):
         """Backtracking line search on the energy at imposed volume, with a trust radius on

@@ -123,8 +123,8 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
         )
         s.update(transitions(recs, material) if recs else {})
         if solver is not None:
-            s["counters"] = dict(newton_iterations=solver.iterations, factorizations=solver.kkt.factorizations,
-                                 factor_seconds=solver.kkt.seconds, derivative_seconds=solver.derivative_seconds,
+            s["counters"] = dict(newton_iterations=solver.iterations, factorizations=solver.factorizations,
+                                 factor_seconds=solver.factor_seconds, derivative_seconds=solver.derivative_seconds,
                                  escapes=solver.escapes, eigen_checks=solver.eig_checks,
                                  eigen_seconds=solver.eig_seconds)
         return s
