@@ -98,14 +98,26 @@ BorderedPattern.pin_value = 1.0
 
 
 class KKTSolver:
-    """Factorise-and-solve the bordered system; one instance per mesh (pattern reuse)."""
+    """Factorise-and-solve the bordered system; one instance per mesh (pattern reuse).
 
-    def __init__(self, pattern: BorderedPattern, backend: str = "auto"):
+    PARDISO's symbolic analysis (ordering, scaling and weighted matching) is two thirds of a
+    factorisation at 10,242 vertices (measured 1.0 s of 1.5 s under load, 0.3 s of 0.45 s
+    alone), and the pattern never changes: after ``analyse_every`` numerical factorisations
+    (phase 22) or whenever one needed perturbed pivots (iparm[13] > 0, when the old matching
+    no longer suits the values and the inertia could be off), the next factorisation redoes
+    the analysis (phase 12). ``reanalyse()`` forces it (Newton calls it once per equilibrium).
+    """
+
+    def __init__(self, pattern: BorderedPattern, backend: str = "auto", analyse_every: int = 25):
         self.pattern = pattern
         self.backend = backend_name(backend)
         self.factorizations = 0
+        self.analyses = 0
         self.seconds = 0.0
+        self.analyse_every = analyse_every
         self._pardiso = None
+        self._since_analysis = None   # None: no valid analysis
+        self._current = 0             # id of the factorisation PARDISO now holds
         if self.backend == "mkl-pardiso":
             ps = pypardiso.PyPardisoSolver(mtype=-2)
             ps.set_iparm(11, 1)  # symmetric scaling and weighted matching: saddle-point systems
@@ -113,27 +125,62 @@ class KKTSolver:
             ps.set_iparm(8, 4)   # iterative refinement steps
             ps.set_statistical_info_off()
             self._pardiso = ps
+            self._raw = hasattr(ps, "_call_pardiso") and hasattr(ps, "set_phase")
+
+    def reanalyse(self):
+        self._since_analysis = None
+
+    def _pardiso_factor(self, K):
+        ps = self._pardiso
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            if not self._raw:  # pragma: no cover - other pypardiso versions: public API only
+                ps.factorize(K)
+                return
+            ps._check_A(K)
+            zero = np.zeros((K.shape[0], 1))
+            if self._since_analysis is not None and self._since_analysis < self.analyse_every:
+                ps.set_phase(22)
+                ps._call_pardiso(K, zero)
+                self._since_analysis += 1
+                if int(ps.iparm[13]) == 0:
+                    return
+            ps.set_phase(12)
+            ps._call_pardiso(K, zero)
+            self.analyses += 1
+            self._since_analysis = 0
 
     def factor(self, a_data: np.ndarray, g: np.ndarray, mu: float):
         """Returns (solve, n_negative); n_negative is None without PARDISO. ``g``: the
         constraint gradients, (n,) or (n, k); the right-hand side has n + k entries and its
         pinned entries must be zero (they are returned as zero). On a stable state
-        n_negative = k (Sylvester: one negative pivot per independent constraint)."""
+        n_negative = k (Sylvester: one negative pivot per independent constraint). A ``solve``
+        stays valid after later factorisations (it refactorises its own matrix if needed)."""
         t0 = time.perf_counter()
         self.factorizations += 1
         K = self.pattern.assemble_upper(a_data, g, mu)
         try:
             if self._pardiso is not None:
-                ps = self._pardiso
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    ps.factorize(K)
-                n_neg = int(ps.iparm[22])
+                self._pardiso_factor(K)
+                n_neg = int(self._pardiso.iparm[22])
+                self._current += 1
+                fid = self._current
 
-                def solve(b, _K=K, _ps=ps):
+                def solve(b, _K=K, _fid=[fid]):
+                    if self._current != _fid[0]:  # PARDISO holds another matrix's factors now
+                        t1 = time.perf_counter()
+                        self.factorizations += 1
+                        self._pardiso_factor(_K)
+                        self._current += 1
+                        _fid[0] = self._current
+                        self.seconds += time.perf_counter() - t1
+                    ps = self._pardiso
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore")
-                        return _ps.solve(_K, b)
+                        if not self._raw:  # pragma: no cover
+                            return ps.solve(_K, b)
+                        ps.set_phase(33)
+                        return ps._call_pardiso(_K, np.asfortranarray(np.asarray(b, dtype=np.float64)))
 
                 return solve, n_neg
             from scipy.sparse.linalg import splu

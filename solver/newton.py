@@ -95,6 +95,10 @@ class NewtonSolver:
         return sum(k.factorizations for k in self._kkts.values())
 
     @property
+    def analyses(self) -> int:
+        return sum(k.analyses for k in self._kkts.values())
+
+    @property
     def factor_seconds(self) -> float:
         return sum(k.seconds for k in self._kkts.values())
 
@@ -222,6 +226,7 @@ class NewtonSolver:
         stability is the first buckling)."""
         s = self.settings
         max_iter = s.max_iter if max_iter is None else max_iter
+        self.kkt.reanalyse()  # fresh PARDISO analysis (matching) for this equilibrium's values
         model = self.model
         n = model.n_dof
         V0 = model.volume0

@@ -1,0 +1,46 @@
+"""KKTSolver: numerical refactorisations reusing PARDISO's analysis give the same solutions
+and inertia as fresh ones, and a solve from an older factorisation stays correct."""
+
+import numpy as np
+import pytest
+
+from shellinfer.solver.linalg import HAVE_PARDISO, BorderedPattern, KKTSolver
+from shellinfer.solver.material import Material
+from shellinfer.solver.model import build_model
+from shellinfer.solver.newton import NewtonSolver
+
+pytestmark = pytest.mark.skipif(not HAVE_PARDISO, reason="pypardiso not installed")
+
+
+def _dense(pat, a_data, g, mu, m):
+    K = pat.assemble_upper(a_data, g, mu).toarray()
+    return np.triu(K) + np.triu(K, 1).T
+
+
+def test_reused_analysis_matches_dense_solves():
+    m = build_model(Material(9330, 0.3), 642)
+    solver = NewtonSolver(m)
+    rng = np.random.default_rng(1)
+    x = m.geometry.x0 * 0.97 + 0.002 * rng.standard_normal(m.geometry.x0.shape)
+    E, gE, V, gV, HE, HV = m.derivatives(x)
+    a = HE.data - 0.3 * HV.data
+    pat = BorderedPattern(m.geometry.hess_indptr, m.geometry.hess_indices, solver.pinned)
+    kkt = KKTSolver(pat, analyse_every=10)
+    b = rng.standard_normal(m.n_dof + 1)
+    b[solver.pinned] = 0.0
+    solves = []
+    for mu in (0.0, 5.0, 50.0):
+        solve, n_neg = kkt.factor(a, gV, mu)
+        D = _dense(pat, a, gV, mu, m)
+        ref = np.linalg.solve(D, b)
+        np.testing.assert_allclose(solve(b), ref, rtol=1e-8, atol=1e-10 * np.abs(ref).max())
+        assert n_neg == int((np.linalg.eigvalsh(D) < 0).sum())
+        solves.append((solve, ref))
+    assert kkt.analyses == 1 and kkt.factorizations == 3
+    # The first solve no longer matches PARDISO's factors: it refactorises its own matrix.
+    solve0, ref0 = solves[0]
+    np.testing.assert_allclose(solve0(b), ref0, rtol=1e-8, atol=1e-10 * np.abs(ref0).max())
+    assert kkt.factorizations == 4
+    kkt.reanalyse()
+    kkt.factor(a, gV, 1.0)
+    assert kkt.analyses == 2
