@@ -9,4 +9,4 @@ from .io import read_pages
 from .measure import CapsuleMeasurement, dv_over_v_cap, measure_array, measure_image
 from .overlay import write_overlay
 
-__all__ = ["CapsuleMeasurement", "measure_image", "measure_array", "write_overlay", "read_pages", "dv_over_v_cap"]
+__all__ = ["CapsuleMeasurement", "dv_over_v_cap", "measure_array", "measure_image", "read_pages", "write_overlay"]

@@ -27,6 +27,10 @@ from .rim import RimFit, polar_map
 W_MIN, W_MAX = 3, 30
 N_HARM = 3
 EVIDENCE_MIN = 5.0  # ln Bayes factor: "very strong" on the Kass-Raftery scale
+# Smallest W-th rim harmonic, relative to the rim radius, read as folding. s-cone rims undulate by
+# several per cent (procedural test shapes: >= 2.4 %); a significant but sub-per-cent undulation is
+# shading, pixel or mesh texture (a solver bowl on its icosahedral 2,562-vertex mesh: 0.4 %, W = 5).
+MODULATION_MIN = 0.01
 
 
 @dataclass(frozen=True)
@@ -158,8 +162,9 @@ def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit) -> FoldCount
     cue_rim = int(ws[okf][np.argmax(L_rim[okf])]) if np.nanmax(L_rim[okf]) > EVIDENCE_MIN else None
     cue_int = int(ws[okf][np.argmax(L_int[okf])]) if np.nanmax(L_int[okf]) > EVIDENCE_MIN else None
     cue_cor = _corner_count(rim)
-    if Lmax < EVIDENCE_MIN:
-        return FoldCount("axisymmetric", None, float("nan"), float(1.0 / (1.0 + np.exp(Lmax))), (), Lmax,
+    a_w = float(np.hypot(c.coef_cos[best], c.coef_sin[best])) if best < len(c.coef_cos) else 0.0
+    if Lmax < EVIDENCE_MIN or a_w < MODULATION_MIN * float(c.coef_cos[0]):
+        return FoldCount("axisymmetric", None, float("nan"), float(1.0 / (1.0 + np.exp(min(Lmax, 50.0)))), (), Lmax,
                          cue_rim, cue_cor, cue_int)
     logs = np.concatenate([[0.0], L[ok]])
     p = np.exp(logs - logs.max())

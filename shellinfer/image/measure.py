@@ -12,11 +12,12 @@ from ..errors import MeasurementError
 from .folds import count_folds
 from .io import read_pages
 from .outline import find_candidates, refine_outline
-from .rim import find_rim
+from .rim import RIM_SEARCH_LO, find_rim
 
 log = logging.getLogger(__name__)
 
 NAN = float("nan")
+CLIPPED_MIN = 0.05  # fraction of azimuths at the search limit above which the rim radius is censored
 
 
 def dv_over_v_cap(rim_radius, radius, rim_radius_sd=0.0, radius_sd=0.0):
@@ -69,6 +70,7 @@ class CapsuleMeasurement:
     state: str = ""
     fold_angles_rad: tuple = field(default=())
     rim_modulation: float = NAN  # rms of r(phi) - r0 (harmonics >= 2) relative to r0
+    rim_clipped_fraction: float = 0.0  # azimuths with the rim at the outer search limit (see docs/image.md)
 
     _LENGTHS = ("capsule_x", "capsule_y", "capsule_radius", "capsule_radius_sd", "rim_x", "rim_y",
                 "rim_radius", "rim_radius_sd")
@@ -121,28 +123,45 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
                     capsule_radius_sd_px=r_sd, near_border=near)
         rim = find_rim(img, fit.x, fit.y, fit.r, rng=rng, edge_px=_edge_width(fit))
         if not rim.found:
-            if rim.coverage < 0.75 or "too small" in rim.reason:
-                out.append(CapsuleMeasurement(**base, state="unknown", error=rim.reason))
+            if rim.coverage < 0.75 or "too small" in rim.reason or "not separable" in rim.reason:
+                out.append(CapsuleMeasurement(**base, state="unknown", error=rim.reason,
+                                              rim_clipped_fraction=rim.clipped_fraction))
             else:
+                # Face-on, an inverted cap has the sphere's |n_z| everywhere: a depression whose rim lies
+                # outside the searched band shades like the sphere and is not excluded by this verdict.
+                lo, hi = RIM_SEARCH_LO, rim.search_limit_px / fit.r if rim.search_limit_px > 0 else NAN
+                note = (f"no rim between {lo:.2f} R and {hi:.2f} R; a depression with its rim outside that band "
+                        f"(opening angle below {math.degrees(math.asin(lo)):.0f} or above {math.degrees(math.asin(min(hi, 1.0))):.0f} deg, "
+                        f"dV/V above {dv_over_v_cap(hi, 1.0)[1]:.2f}) shades like a sphere face-on and is not excluded")
                 out.append(CapsuleMeasurement(**base, state="spherical", rim_angle_rad=0.0, dv_over_v=0.0,
-                                              folds=0, folds_sd=NAN))
+                                              folds=0, folds_sd=NAN, error=note))
             continue
-        th, dv, dv_sd = dv_over_v_cap(rim.radius_px, fit.r, rim.radius_sd_px, r_sd)
+        r_rim, r_rim_sd, note = rim.radius_px, rim.radius_sd_px, ""
+        if rim.clipped_fraction > CLIPPED_MIN:
+            # Censored rim: on a fraction f of azimuths it sits at the search limit and may really lie
+            # anywhere out to the outline, so the mean radius lies in [r0, r0 + f (R - r_limit)]. Report
+            # the middle of that range with its half-width added to the sd (never the clipped value alone).
+            f = rim.clipped_fraction
+            half = 0.5 * f * max(fit.r - rim.search_limit_px, 0.0)
+            r_rim, r_rim_sd = rim.radius_px + half, math.hypot(rim.radius_sd_px, half)
+            note = (f"rim at the outer search limit ({rim.search_limit_px / fit.r:.2f} R) on {100 * f:.0f} % of "
+                    "azimuths: rim radius and dV/V censored, their sd spans the possible range")
+        th, dv, dv_sd = dv_over_v_cap(r_rim, fit.r, r_rim_sd, r_sd)
         fc = count_folds(img, fit.x, fit.y, rim)
         c = rim.curve
         k = np.arange(len(c.coef_cos))
-        modulation = float(np.sqrt(np.sum((c.coef_cos[k >= 2] ** 2 + c.coef_sin[k >= 2] ** 2)) / 2) / rim.radius_px)
+        modulation = float(np.sqrt(np.sum(c.coef_cos[k >= 2] ** 2 + c.coef_sin[k >= 2] ** 2) / 2) / rim.radius_px)
         if fc.state == "polygonal":
             # The inverted-cap volume is a model: a polygonal rim adds a model error of the size of its
             # modulation (same derivative as the rim-radius error).
-            _, _, dv_mod = dv_over_v_cap(rim.radius_px, fit.r, modulation * rim.radius_px, 0.0)
+            _, _, dv_mod = dv_over_v_cap(r_rim, fit.r, modulation * r_rim, 0.0)
             dv_sd = math.hypot(dv_sd, dv_mod)
         out.append(CapsuleMeasurement(
-            **base, rim_x_px=rim.x_px, rim_y_px=rim.y_px, rim_radius_px=rim.radius_px,
-            rim_radius_sd_px=rim.radius_sd_px, rim_angle_rad=th, dv_over_v=dv, dv_over_v_sd=dv_sd,
+            **base, error=note, rim_x_px=rim.x_px, rim_y_px=rim.y_px, rim_radius_px=r_rim,
+            rim_radius_sd_px=r_rim_sd, rim_angle_rad=th, dv_over_v=dv, dv_over_v_sd=dv_sd,
             folds=fc.folds if fc.state == "polygonal" else 0, folds_sd=fc.folds_sd,
             folds_confidence=fc.confidence, state=fc.state, fold_angles_rad=fc.angles_rad,
-            rim_modulation=modulation))
+            rim_modulation=modulation, rim_clipped_fraction=rim.clipped_fraction))
     return out
 
 

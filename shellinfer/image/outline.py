@@ -201,7 +201,7 @@ def refine_outline(img: np.ndarray, cand: Candidate, others=(), *, n_rays: int |
     is_max = np.zeros_like(strong)
     is_max[:, 1:-1] = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] >= g[:, 2:])
     cand_mask = strong & is_max
-    ex, ey, ok_rays = [], [], []
+    ex, ey = [], []
     for i in range(n_rays):
         idx = np.nonzero(cand_mask[i])[0]
         if len(idx) == 0 or peak[i, 0] <= 0:

@@ -9,6 +9,11 @@ normalised first and second radial Gaussian derivatives (scales 1, 2, 3 bins), h
 the closed path r(phi) of highest summed feature with bounded slope; radial fold ridges, being radial, barely
 register. The path counts as a rim only when it beats the best path through the same map with each
 azimuth's profile shifted at random (a null with the same statistics and no coherent curve).
+
+A real shell's rim is a smooth curvature ridge ~sqrt(d R) wide, not a sharp line: the map also holds a
+signed broad-ridge response (scales 0.02-0.05 R) of the sense of an intensity extremum where the surface
+faces the viewer (n_z -> 1), kept only where it beats the narrow scales and sits near a real extremum;
+such a crest is placed at that extremum (see feature_map, _near_crest, _locate_crest; docs/image.md).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from .fitting import FourierCurve, fit_fourier
 log = logging.getLogger(__name__)
 
 N_PHI = 720
+RIM_SEARCH_LO = 0.3  # inner end of the rim search, units of R
 FOURIER_ORDER = 48
 
 
@@ -42,6 +48,10 @@ class RimFit:
     y_px: float = float("nan")
     radius_px: float = float("nan")
     radius_sd_px: float = float("nan")
+    # Fraction of azimuths where the rim sits at the outer search limit (its true radius there may be
+    # larger, up to the outline): the mean radius is then censored from below.
+    clipped_fraction: float = 0.0
+    search_limit_px: float = float("nan")
 
 
 def polar_map(img, cx, cy, r_lo, r_hi, n_r, n_phi=N_PHI, blur=0.0):
@@ -82,30 +92,94 @@ def sphere_profile(P: np.ndarray, rho: np.ndarray) -> np.ndarray:
     return A @ c
 
 
-def feature_map(P: np.ndarray, lo: int = 0) -> np.ndarray:
-    """Radial-feature strength in robust-sigma units (see module docstring)."""
+NARROW_SCALES = (1.5, 3.0)  # bins: the sharp rim line or step of a thin shell
+BROAD_SCALES_R = (0.02, 0.035, 0.05)  # units of R: the rounded crest of a thicker shell (width ~ sqrt(d R))
+
+
+def broad_scales(dr: float, R: float) -> tuple:
+    """Broad ridge scales in bins (those wider than the narrow ones)."""
+    return tuple(s * R / dr for s in BROAD_SCALES_R if s * R / dr > NARROW_SCALES[-1])
+
+
+def feature_map(P: np.ndarray, lo: int = 0, hi: int | None = None, *, raw: np.ndarray | None = None, polarity: float = 0.0,
+                broad: tuple = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Radial-feature strength in robust-sigma units (see module docstring), and the scale (bins) of
+    the response that won at each point.
+
+    Narrow scales: max(s |I_r|, 1.2 s^2 |I_rr|) of the sphere-subtracted map P, high-passed along r.
+    Broad scales (``broad``, on ``raw``, the map before sphere subtraction, whose ringing would fake
+    broad features): the signed ridge -polarity s^2 I_rr, each high-passed at 4 s. A rim's crest is where
+    the surface turns towards the viewer (n_z -> 1), so it is an intensity extremum of the same sense as
+    the capsule centre relative to its edge (``polarity`` = sign(I_centre - I_edge)); the inner wall
+    of a bowl and the crest's outer foot are extrema of the other sense and do not register.
+    """
     from scipy.ndimage import gaussian_filter1d
 
     valid = np.isfinite(P)
-    fill = P if valid.all() else np.where(valid, P, np.nanmedian(P) if valid.any() else 0.0)
+
+    def _fill(A):
+        return A if valid.all() else np.where(valid, A, np.nanmedian(A) if valid.any() else 0.0)
+
     # Along the rim (about 1.5 degrees), against noise; corners of W <= 30 (12 degree periods) survive.
-    Pa = gaussian_filter1d(fill, 3.0, axis=0, mode="wrap")
+    Pa = gaussian_filter1d(_fill(P), 3.0, axis=0, mode="wrap")
     F = np.zeros_like(Pa)
-    for s in (1.5, 3.0):
+    for s in NARROW_SCALES:
         d1 = np.abs(gaussian_filter1d(Pa, s, axis=1, order=1, mode="nearest")) * s
         d2 = np.abs(gaussian_filter1d(Pa, s, axis=1, order=2, mode="nearest")) * s * s
         F = np.maximum(F, np.maximum(d1, 1.2 * d2))
     F = F - gaussian_filter1d(F, 8.0, axis=1, mode="nearest")
     F[~valid] = 0.0
-    # Robust scale on the searched columns (>= lo) only: the context columns are not searched.
-    v = F[:, lo:][valid[:, lo:]]
+    S = np.full(F.shape, NARROW_SCALES[0])
+    # Robust scale on the searched columns (>= lo) only: the context columns are not searched. It is
+    # the narrow map's (mostly noise); broad responses are expressed in the same units, so a broad crest
+    # counts by its strength over the noise, not over the broad shading structure.
+    v = F[:, lo:hi][valid[:, lo:hi]]
     if v.size == 0:
-        return F
+        return F, S
     med = np.median(v)
     sig = 1.4826 * np.median(np.abs(v - med)) + 1e-12
     Z = (F - med) / sig
+    if broad and polarity != 0.0 and raw is not None:
+        Ra = gaussian_filter1d(_fill(raw), 3.0, axis=0, mode="wrap")
+
+        def ridge(s):
+            G = -polarity * gaussian_filter1d(Ra, s, axis=1, order=2, mode="nearest", truncate=3.0) * s * s
+            # The high-pass only removes a slow trend: a short kernel tail is enough (and much cheaper).
+            return (G - gaussian_filter1d(G, 4.0 * s, axis=1, mode="nearest", truncate=2.0)) / sig
+
+        # Scale selection (Lindeberg 1998): the scale-normalised ridge response of a line of width w
+        # peaks at s ~ sqrt(2) w, so a broad scale describes the feature only where it beats the same
+        # response at the narrow scales; a sharp rim line stays with the narrow detector and locator.
+        Gn = np.maximum.reduce([ridge(s) for s in NARROW_SCALES])
+        # Noise of one bin of the azimuth-smoothed map (from first differences along r).
+        noise = 1.4826 * np.median(np.abs(np.diff(Ra, axis=1))) / np.sqrt(2) + 1e-12
+        for s in broad:
+            G = ridge(s) * _near_crest(Ra, s, polarity, 2.0 * noise)
+            win = (G > Z) & (G > Gn)
+            Z = np.where(win, G, Z)
+            S = np.where(win, s, S)
     Z[~valid] = 0.0
-    return Z
+    return Z, S
+
+
+def _near_crest(Ra, s, polarity, drop):
+    """1 within 2 s (along r) of a crest: a maximum of polarity * I (smoothed at s / 3) standing ``drop``
+    above its lowest point on either side within 2 s; else 0. The sphere's own shading steepens
+    towards the outline (its curvature grows, I ~ 1 / n_z in fluorescence), which the ridge filter
+    alone would take for a broad crest; a real crest turns the surface to face the viewer, n_z -> 1, an
+    extremum of I."""
+    from scipy.ndimage import gaussian_filter1d, maximum_filter1d, minimum_filter1d
+
+    Q = polarity * gaussian_filter1d(Ra, max(1.0, s / 3), axis=1, mode="nearest")
+    w = 2 * int(np.ceil(s))  # even: the one-sided windows below are exactly [j - w, j] and [j, j + w]
+    n = Q.shape[1]
+    peak = Q >= maximum_filter1d(Q, 2 * w + 1, axis=1, mode="nearest")
+    # Lowest point within w to the left and to the right (windows ending / starting at the point).
+    left = minimum_filter1d(Q, w + 1, axis=1, origin=w // 2, mode="nearest")
+    right = minimum_filter1d(Q, w + 1, axis=1, origin=-(w // 2), mode="nearest")
+    peak &= (Q - left > drop) & (Q - right > drop)
+    peak[:, :1] = peak[:, n - 1:] = False
+    return maximum_filter1d(peak.astype(np.float64), 2 * w + 1, axis=1, mode="constant")
 
 
 def energy_map(P: np.ndarray, s: float = 2.0, blur_bins: float = 1.5) -> np.ndarray:
@@ -174,18 +248,68 @@ def best_path(Z: np.ndarray, kmax: int, penalty: float = 0.3):
 
 def _prominence(Z, path, half=6):
     """Median over azimuths of Z on the path minus the larger Z ``half`` bins to either side:
-    a rim is a line or a step a few bins wide, smooth shading (a highlight's soft edge) is broad."""
+    a rim is a line or a step a few bins wide (``half`` may be per azimuth: a broad crest found at a
+    broad scale s is judged against its neighbourhood at 2 s), smooth shading (a highlight's soft edge)
+    is broader still."""
     n_r = Z.shape[1]
     ia = np.arange(Z.shape[0])
     side = np.maximum(Z[ia, np.clip(path - half, 0, n_r - 1)], Z[ia, np.clip(path + half, 0, n_r - 1)])
     return float(np.median(Z[ia, path] - side))
 
 
+def _polarity(img, cx, cy, R) -> float:
+    """sign(I_centre - I_edge): +1 when the capsule's centre (n_z = 1) is brighter than its edge."""
+    _, _, C = polar_map(img, cx, cy, 0.0, 0.15 * R, 6, n_phi=64)
+    _, _, E = polar_map(img, cx, cy, 0.8 * R, 0.88 * R, 6, n_phi=64)
+    d = float(np.nanmedian(C) - np.nanmedian(E)) if np.isfinite(C).any() and np.isfinite(E).any() else 0.0
+    return float(np.sign(d))
+
+
+def _locate(Pf, path, s, w):
+    """Per azimuth, the local-energy peak (energy_map at scale s) within +-w bins of the path, sub-bin
+    by a parabola (in bins)."""
+    n_r = Pf.shape[1]
+    i = np.arange(Pf.shape[0])
+    E = energy_map(Pf, s)
+    win = np.clip(path[:, None] + np.arange(-w, w + 1)[None, :], 1, n_r - 2)
+    j = win[i, np.argmax(E[i[:, None], win], axis=1)]
+    a, e, c = E[i, j - 1], E[i, j], E[i, j + 1]
+    den = a - 2 * e + c
+    off = np.where(den < 0, 0.5 * (a - c) / np.where(den < 0, den, -1), 0.0)
+    return j + np.clip(off, -1, 1)
+
+
+def _locate_crest(P, path, s, pol):
+    """Per azimuth, the extremum of pol * I (smoothed at s / 3 along r, 3 bins along the rim) within
+    +-2 s bins of the path, sub-bin by a parabola (in bins); NaN where the extremum sits on the window's
+    edge (no crest there)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    valid = np.isfinite(P)
+    fill = P if valid.all() else np.where(valid, P, np.nanmedian(P))
+    Q = pol * gaussian_filter1d(gaussian_filter1d(fill, 3.0, axis=0, mode="wrap"), max(1.0, s / 3), axis=1,
+                                mode="nearest")
+    n_r = P.shape[1]
+    i = np.arange(P.shape[0])
+    # The ridge response peaks where I bends most, which for a flat-topped crest beside the sphere's
+    # steepening slope (fluorescence: I ~ 1 / n_z) lies on the crest's outer foot, up to ~2 s away.
+    w = int(np.ceil(2 * s))
+    win = np.clip(path[:, None] + np.arange(-w, w + 1)[None, :], 0, n_r - 1)
+    k = np.argmax(Q[i[:, None], win], axis=1)
+    j = win[i, k]
+    inner = (k > 0) & (k < 2 * w) & (j > 0) & (j < n_r - 1)
+    jj = np.clip(j, 1, n_r - 2)
+    a, e, c = Q[i, jj - 1], Q[i, jj], Q[i, jj + 1]
+    den = a - 2 * e + c
+    off = np.where(den < 0, 0.5 * (a - c) / np.where(den < 0, den, -1), 0.0)
+    return np.where(inner, j + np.clip(off, -1, 1), np.nan)
+
+
 def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.Generator,
              edge_px: float = 2.0) -> RimFit:
     """Search the rim between 0.3 R and inside the outline band (R - max(0.08 R, 4 edge widths))."""
     dr = max(1.0, R / 256.0)
-    r_lo = 0.3 * R
+    r_lo = RIM_SEARCH_LO * R
     r_hi = R - max(0.08 * R, 4.0 * edge_px)
     n_r = int((r_hi - r_lo) / dr) + 1
     empty = RimFit(False, "", 0.0, 0.0, 0.0, np.zeros(0), np.zeros(0), None)
@@ -203,53 +327,84 @@ def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.
                       phi, np.full(len(phi), np.nan), None)
     Pc, rc = r_ctx
     Pf = (Pc - sphere_profile(Pc, rc / R))
-    Z = np.ascontiguousarray(feature_map(Pf, pad)[:, pad:])
-    Pf = Pf[:, pad:]
+    pol = _polarity(img, cx, cy, R)
+    broad = broad_scales(dr, R)
+    Z, S = feature_map(Pf, pad, raw=Pc, polarity=pol, broad=broad)
+    Z, S = np.ascontiguousarray(Z[:, pad:]), np.ascontiguousarray(S[:, pad:])
+    Pf, Praw = Pf[:, pad:], Pc[:, pad:]
     arc = 2 * np.pi * r_hi / len(phi) / dr
     kmax = int(np.ceil(2.0 * arc)) + 1
     # The map and its three azimuth-scrambled copies (the null) go through one batched search.
-    stack = [Z]
+    stack, scales = [Z], [S]
     for _ in range(3):
         shift = rng.integers(0, n_r, size=len(phi))
         idx = (np.arange(n_r)[None, :] + shift[:, None]) % n_r
         stack.append(np.take_along_axis(Z, idx, axis=1))
+        scales.append(np.take_along_axis(S, idx, axis=1))
     paths, scores = best_path(np.stack(stack), kmax)
     path, score = paths[0], float(scores[0])
+    ia = np.arange(len(phi))
+
+    def half_of(Ss, pth):
+        return np.maximum(6, np.round(2.0 * Ss[ia, pth])).astype(int)
+
     nulls = [float(sc) for sc in scores[1:]]
-    null_proms = [_prominence(Zs, pth) for Zs, pth in zip(stack[1:], paths[1:])]
+    null_proms = [_prominence(Zs, pth, half_of(Ss, pth)) for Zs, Ss, pth in zip(stack[1:], scales[1:], paths[1:])]
     null = float(np.mean(nulls))
     null_prom = float(np.mean(null_proms))
-    prominence = _prominence(Z, path)
-    at_edge = np.mean((path <= 1) | (path >= n_r - 2))
+    prominence = _prominence(Z, path, half_of(S, path))
+    at_inner = float(np.mean(path <= 1))
+    # Azimuths where the path sits at the outer search limit: the rim may lie beyond it, in the
+    # outline band, where it cannot be told from the outline's own edge (deep depressions).
+    outer = path >= n_r - 3
+    at_outer = float(np.mean(outer))
+    at_edge = at_inner + at_outer
     log.debug("rim path score %.2f null %.2f prominence %.2f null %.2f", score, null, prominence, null_prom)
     # A rim is coherent (its path scores well above the best incoherent path through the same map) and
     # narrow (it stands out of its radial neighbourhood more than the null path does), and it is not
     # pinned to the search limits (the outline's own edge band).
-    if not (score > 1.5 * null and score > null + 2.0 and prominence > null_prom + 1.5) or at_edge > 0.5:
+    coherent = score > 1.5 * null and score > null + 2.0 and prominence > null_prom + 1.5
+    if coherent and at_outer > 0.5:
+        return RimFit(False, f"depression rim not separable from the outline (at the search limit {r_hi / R:.2f} R "
+                      f"on {100 * at_outer:.0f} % of azimuths): opening angle above ~{np.degrees(np.arcsin(r_hi / R)):.0f} deg, "
+                      "not measured", score, null, coverage, phi, np.full(len(phi), np.nan), None,
+                      clipped_fraction=at_outer, search_limit_px=r_hi)
+    if not coherent or at_edge > 0.5:
         why = "no rim: best closed path not above the incoherent null" if at_edge <= 0.5 else "no rim: path pinned to the search limits"
-        return RimFit(False, why, score, null, coverage, phi, np.full(len(phi), np.nan), None)
+        return RimFit(False, why, score, null, coverage, phi, np.full(len(phi), np.nan), None, search_limit_px=r_hi)
     # Rim position: the local-energy peak within +-3 bins of the path, sub-bin by a parabola; the
     # detection feature at the path says whether the point is informative.
-    i = np.arange(len(phi))
+    i = ia
     b = Z[i, np.clip(path, 0, n_r - 1)]
-    E = energy_map(Pf)
-    win = np.clip(path[:, None] + np.arange(-3, 4)[None, :], 1, n_r - 2)
-    j = win[i, np.argmax(E[i[:, None], win], axis=1)]
-    a, e, c = E[i, j - 1], E[i, j], E[i, j + 1]
-    den = a - 2 * e + c
-    off = np.where(den < 0, 0.5 * (a - c) / np.where(den < 0, den, -1), 0.0)
-    rr = r_lo + (j + np.clip(off, -1, 1)) * dr
+    rr = _locate(Pf, path, 2.0, 3)
+    # A crest found at a broad scale (the path mostly there): placed at the extremum of the intensity,
+    # where the surface faces the viewer (n_z = 1: the highest point of the rim), on every azimuth that
+    # has one near the path. The ridge response itself peaks where I bends most, on the crest's foot.
+    # A narrow line on a steep slope (blur wider than the line) has no extremum: the energy locator
+    # stays there (both mark the line's centre when both exist).
+    s_path = S[i, path]
+    if broad and np.mean(s_path > NARROW_SCALES[-1]) > 0.5:
+        s_b = float(np.median(s_path[s_path > NARROW_SCALES[-1]]))
+        rc = _locate_crest(Praw, path, s_b, pol)
+        rr = np.where(np.isfinite(rc), rc, rr)
+    rr = r_lo + rr * dr
     # Points where the feature is weak (the path bridging a gap) carry no information.
     rr = np.where(b > 2.0, rr, np.nan)
     # Neighbouring azimuths share the anti-alias and along-rim smoothing.
     corr = max(1.0, 2.0 * dr / (2 * np.pi * np.nanmean(rr) / len(phi)))
-    curve = fit_fourier(phi, rr, FOURIER_ORDER, corr_len=corr)
+    # An order-K series is determined only where no gap in the rim points exceeds ~pi / K: the order
+    # drops with the largest gap (a rim seen on part of its turn resolves fewer harmonics, i.e. folds).
+    have = np.nonzero(np.isfinite(rr))[0]
+    gap = (np.max(np.diff(np.concatenate([have, [have[0] + len(phi)]]))) if have.size else len(phi)) * 2 * np.pi / len(phi)
+    order = int(min(FOURIER_ORDER, 0.8 * np.pi / gap))
+    curve = fit_fourier(phi, rr, order, corr_len=corr) if order >= 2 else None
     if curve is None:
-        return RimFit(False, "no rim: too few rim points", score, null, coverage, phi, rr, None)
+        return RimFit(False, "no rim: too few rim points", score, null, coverage, phi, rr, None, search_limit_px=r_hi)
     r0 = float(curve.coef_cos[0])
     # Statistical error of the mean radius, and half a radial bin for where on the feature the rim is.
     r0_sd = float(np.hypot(curve.se_cos[0], 0.5 * dr))
     x = cx + float(curve.coef_cos[1])
     y = cy - float(curve.coef_sin[1])
     rr = np.where(curve.inliers, rr, np.nan)
-    return RimFit(True, "", score, null, coverage, phi, rr, curve, x, y, r0, r0_sd)
+    return RimFit(True, "", score, null, coverage, phi, rr, curve, x, y, r0, r0_sd, clipped_fraction=at_outer,
+                  search_limit_px=r_hi)

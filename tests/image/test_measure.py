@@ -5,8 +5,8 @@ import math
 
 import numpy as np
 import pytest
-
 from cases import single_case
+
 from shellinfer.image import dv_over_v_cap, measure_array
 from shellinfer.image.synthetic import Camera, CapsuleShape, capsule_mesh, render_field
 
