@@ -3,7 +3,8 @@
 From DeltaV/V = 0 to dv_max in steps of at most 2 % of V_init, smaller near transitions:
 around the predicted first buckling, after any abrupt change (state, pressure drop), and
 wherever Newton needed many iterations; a failed equilibrium is retried from the last
-one with half the step. A secant predictor along the branch starts each solve. Symmetry is
+one with half the step. A first-order predictor along the branch (its tangent, from the
+last equilibrium's factorisation; a secant where unavailable) starts each solve. Symmetry is
 broken by a seeded radial perturbation of the initial positions (uniform in
 [-perturbation, perturbation] x edge length per vertex) and by the saddle escapes of
 newton.py (eigenvector sign chosen by the lower energy).
@@ -37,6 +38,7 @@ class DeflationSettings:
     seed: int = 0
     sphere_max_iter: int = 30     # Newton iterations allowed on the spherical branch
     hold_dimple: bool = True      # after buckling, fix the dimple's position (newton.py)
+    tangent_predictor: bool = True  # first-order continuation (else secant)
     newton: NewtonSettings = field(default_factory=NewtonSettings)
 
 
@@ -142,15 +144,19 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         step = min(step, limit)
         dv_new = min(settings.dv_max, dv_prev + step)
         x_last = xs[-1]
-        if len(xs) >= 2 and records[-1].state == records[-2].state:
-            ratio = (dv_new - dv_prev) / (dvs[-1] - dvs[-2])
-            x_pred = x_last + ratio * (x_last - xs[-2])
-        else:
-            x_pred = x_last
         v_t = V0 * (1.0 - dv_new)
         spherical = records[-1].state == "spherical"
         if spherical:
             solver.release_dimple()
+        # Predictor: the branch tangent from the last equilibrium's factorisation (newton.py);
+        # else a secant through the last two equilibria of the same state; else the last one.
+        x_pred = solver.tangent_predictor(x_last, v_t) if settings.tangent_predictor else None
+        if x_pred is None:
+            if len(xs) >= 2 and records[-1].state == records[-2].state:
+                ratio = (dv_new - dv_prev) / (dvs[-1] - dvs[-2])
+                x_pred = x_last + ratio * (x_last - xs[-2])
+            else:
+                x_pred = x_last
         x_pred = solver.project(x_pred, v_t)
         eq = solver.solve(x_pred, v_t, rng, max_iter=settings.sphere_max_iter if spherical else None,
                           stop_on_saddle=spherical)

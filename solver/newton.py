@@ -78,6 +78,7 @@ class NewtonSolver:
         self._kkts = {1: KKTSolver(BorderedPattern(g.hess_indptr, g.hess_indices, self.pinned), settings.backend)}
         self.kkt = self._kkts[1]
         self.hold = None       # (C (n, 2), targets (2,)) of the dimple-position constraints
+        self._last = None      # (solve, k, V_t, x) of the last converged equilibrium (tangent predictor)
         self.dof_area = np.repeat(g.vertex_areas(), 3)
         self._free_mask = np.ones(g.n_dof, dtype=bool)
         self._free_mask[self.pinned] = False
@@ -124,10 +125,13 @@ class NewtonSolver:
             self._kkts[3] = KKTSolver(BorderedPattern(g.hess_indptr, g.hess_indices, self.pinned, k=3),
                                       self.settings.backend)
         self.kkt = self._kkts[3]
+        self._last = None
         self._mu_pd = None
         self._eigvec = None
 
     def release_dimple(self):
+        if self.hold is not None:
+            self._last = None
         self.hold = None
         self.kkt = self._kkts[1]
         self._mu_pd = None
@@ -150,6 +154,24 @@ class NewtonSolver:
             G, c = self._constraints(x, V, gV, v_target)
             x = x - (G @ np.linalg.solve(G.T @ G, c)).reshape(x.shape)
         return x
+
+    def tangent_predictor(self, x: np.ndarray, v_new: float) -> np.ndarray | None:
+        """First-order continuation from the last converged equilibrium x (at V_t) to V_t = v_new:
+        dx from the bordered system already factorised there, K [dx; dm] = [0; v_new - V_t; 0],
+        i.e. the equilibrium branch's tangent dx/dV times the volume change (exact to first
+        order, unlike a secant through the last two equilibria). None when unavailable."""
+        if self._last is None:
+            return None
+        solve, k, v_old, x_last = self._last
+        if k != self.n_constraints or x_last.shape != x.shape or not np.array_equal(x_last, x):
+            return None  # factorised at another state
+        n = self.model.n_dof
+        rhs = np.zeros(n + k)
+        rhs[n] = v_new - v_old
+        d = solve(rhs)[:n]
+        if not np.all(np.isfinite(d)):
+            return None
+        return x + d.reshape(x.shape)
 
     def residual(self, r: np.ndarray) -> float:
         return float((np.abs(r) / self.dof_area).max()) / self.model.material.landau_pressure
@@ -292,6 +314,7 @@ class NewtonSolver:
                 return Equilibrium(x, lam, False, False, n_neg, it, escapes, res, hold_force, pin_reaction)
             if converged and not saddle:
                 self.iterations += it
+                self._last = (solve, k, v_target, x)
                 return Equilibrium(x, lam, True, n_neg == k if n_neg is not None else None, n_neg, it, escapes,
                                    res, hold_force, pin_reaction)
             if saddle and converged:
