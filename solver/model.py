@@ -7,6 +7,7 @@ pattern of ReferenceGeometry, assembled with one bincount per call.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -97,10 +98,16 @@ class ShellModel:
         H = hb
         H[:, :9, :9] += hs
         HE = self._scatter_mat(H)
-        Hv18 = np.zeros((F, 18, 18))
-        Hv18[:, :9, :9] = hv
-        HV = self._scatter_mat(Hv18)
+        # The volume Hessian lives on the face's own 9 DOFs: scatter only that block.
+        data = np.bincount(self._face_scatter, weights=hv.ravel(), minlength=len(g.hess_indices))
+        HV = sp.csc_matrix((data, g.hess_indices, g.hess_indptr), shape=(g.n_dof, g.n_dof))
         return e_s + e_b, gE, V, gV, HE, HV
+
+    @functools.cached_property
+    def _face_scatter(self) -> np.ndarray:
+        """Positions in the Hessian data of each face's (9, 9) own-vertex block."""
+        F = len(self.geometry.faces)
+        return np.ascontiguousarray(self.geometry.hess_scatter.reshape(F, 18, 18)[:, :9, :9]).ravel()
 
 
 def build_model(material: Material, vertices: int) -> ShellModel:

@@ -52,6 +52,8 @@ def test_assembled_gradient_and_hessian(model):
     assert (model.volume(xp) - model.volume(xm)) / (2 * eps) == pytest.approx(gV @ d, rel=1e-6)
     fd = (model.derivatives(xp, hessian=False)[1] - model.derivatives(xm, hessian=False)[1]) / (2 * eps)
     assert np.abs(fd - HE @ d).max() < 1e-6 * np.abs(fd).max()
+    fdv = (model.derivatives(xp, hessian=False)[3] - model.derivatives(xm, hessian=False)[3]) / (2 * eps)
+    assert np.abs(fdv - HV @ d).max() < 1e-6 * np.abs(fdv).max()
 
 
 def test_rest_sphere_is_stress_free(model):
