@@ -67,13 +67,21 @@ def polar_map(img, cx, cy, r_lo, r_hi, n_r, n_phi=N_PHI, blur=0.0):
     return phi, r, P
 
 
-def sphere_profile(P: np.ndarray, rho: np.ndarray) -> np.ndarray:
+def sphere_profile(P: np.ndarray, rho: np.ndarray, knot_spacing: float = 0.0) -> np.ndarray:
     """The smooth radial profile a featureless sphere would give, to be subtracted before rim search.
 
     Any of the shading models seen face-on makes the intensity a smooth function of n_z = sqrt(1 - rho^2)
     (matte: ~n_z, bright field: exp(-k tan^2), fluorescence: ~1/n_z), so the azimuthal median profile is
     fitted with {1, n_z, n_z^2, n_z^3, 1/n_z} by iteratively reweighted least squares (Tukey weights), which
     leaves narrow rim lines and steps as residuals.
+
+    ``knot_spacing`` > 0 (units of R) adds a cubic B-spline with knots that far apart to the basis: a
+    flexible baseline that follows any smooth profile (a specular highlight's shoulder defeats the
+    5-term basis, whose robust fit then gives up the band's outer end and bends away there: a fake ring),
+    but which also takes up the azimuthal mean of a polygonal rim, so it only serves as a check
+    (find_rim). Its weights start from the profile's departure from a running median (31 bins): narrow
+    lines are rejected from the start (a free spline fit soaks up a strong rim line before the weights
+    can drop it), while a smooth, steep end (a running median leaves monotone data as it is) is kept.
     """
     nz = np.sqrt(np.clip(1.0 - rho ** 2, 1e-3, 1.0))
     # nanmedian works column by column in Python; without NaN (the usual case) median is the same.
@@ -82,17 +90,33 @@ def sphere_profile(P: np.ndarray, rho: np.ndarray) -> np.ndarray:
     if ok.sum() < 10:
         return np.zeros(P.shape[1])
     A = np.column_stack([np.ones_like(nz), nz, nz ** 2, nz ** 3, 1.0 / nz])
+
+    def tukey(res):
+        u = res / (4.685 * (1.4826 * np.median(np.abs(res)) + 1e-12))
+        return np.where(np.abs(u) < 1, (1 - u ** 2) ** 2, 0.0)
+
     w = np.ones(ok.sum())
+    if knot_spacing > 0:
+        from scipy.interpolate import BSpline
+        from scipy.ndimage import median_filter
+
+        a, b = float(rho[0]), float(rho[-1])
+        nk = max(1, int(round((b - a) / knot_spacing)))
+        t = np.concatenate([[a] * 3, np.linspace(a, b, nk + 1), [b] * 3])
+        A = np.column_stack([A, BSpline.design_matrix(np.clip(rho, a, b), t, 3).toarray()])
+        w = tukey(m[ok] - median_filter(m[ok], 31, mode="nearest"))
     for _ in range(6):
         c, *_ = np.linalg.lstsq(A[ok] * w[:, None], m[ok] * w, rcond=None)
-        res = m[ok] - A[ok] @ c
-        s = 1.4826 * np.median(np.abs(res)) + 1e-12
-        u = res / (4.685 * s)
-        w = np.where(np.abs(u) < 1, (1 - u ** 2) ** 2, 0.0)
+        w = tukey(m[ok] - A[ok] @ c)
     return A @ c
 
 
 NARROW_SCALES = (1.5, 3.0)  # bins: the sharp rim line or step of a thin shell
+# Knots of the check map's flexible baseline: well above a rim line's width and the narrow detector's
+# 8-bin high-pass, so that the baseline holds no structure at the scales the detector sees.
+CHECK_KNOT_SPACING_R = 0.1  # units of R
+CHECK_KNOT_BINS = 24.0  # radial bins
+STIFF_MISFIT_RATIO = 10.0
 BROAD_SCALES_R = (0.02, 0.035, 0.05)  # units of R: the rounded crest of a thicker shell (width ~ sqrt(d R))
 
 
@@ -331,6 +355,23 @@ def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.
     broad = broad_scales(dr, R)
     Z, S = feature_map(Pf, pad, raw=Pc, polarity=pol, broad=broad)
     Z, S = np.ascontiguousarray(Z[:, pad:]), np.ascontiguousarray(S[:, pad:])
+    # A narrow feature must stand out against both the stiff sphere model and a flexible smooth baseline
+    # (sphere_profile with B-spline knots >= 24 bins apart, narrow lines rejected): each subtraction makes
+    # its own artefacts where the other does not. The stiff fit gives up the band's outer end on specular
+    # spheres and bends away there (a false round rim at ~0.89 R, up to 30 sd on bright-field ends); the
+    # flexible one takes up a polygonal rim's azimuthal mean (a round ghost ring). A rim is in the image
+    # and in both maps.
+    # Used only where the stiff model fails to describe the profile (robust residual scale over the band
+    # above 10 times the flexible one's: ~40 on specular spheres, 2-4 where the flexible baseline merely
+    # takes up a polygonal rim's azimuthal mean, whose ghost ring would cost such rims their corners).
+    knots = max(CHECK_KNOT_SPACING_R, CHECK_KNOT_BINS * dr / R)
+    prof2 = sphere_profile(Pc, rc / R, knot_spacing=knots)
+    mprof = np.median(Pc, axis=0) if np.isfinite(Pc).all() else np.nanmedian(Pc, axis=0)
+    mad1 = float(np.nanmedian(np.abs((mprof - (Pc - Pf)[0])[pad:])))
+    mad2 = float(np.nanmedian(np.abs((mprof - prof2)[pad:])))
+    if mad1 > STIFF_MISFIT_RATIO * mad2:
+        Z2 = feature_map(Pc - prof2, pad)[0][:, pad:]
+        Z = np.where(S > NARROW_SCALES[-1], Z, np.minimum(Z, Z2))
     Pf, Praw = Pf[:, pad:], Pc[:, pad:]
     arc = 2 * np.pi * r_hi / len(phi) / dr
     kmax = int(np.ceil(2.0 * arc)) + 1
