@@ -1,6 +1,6 @@
 """Benchmark of the forward solver (not a test): one full deflation, timed.
 
-    python benchmarks/bench_solver.py [--vertices 10242] [--fvk 9330] [--poisson 0.3] [--dv-max 0.8]
+    python benchmarks/bench_solver.py [--vertices 10242] [--fvk 9330] [--poisson 0.3] [--dv-max 0.8] [--out DIR]
 
 Prints wall time, time per equilibrium, Newton iterations, factorisations and their time,
 derivative time and peak memory (max RSS). Target (issue 2): <= 60 s and <= 2 GB at 10,242
@@ -23,6 +23,7 @@ def main():
     ap.add_argument("--poisson", type=float, default=0.3)
     ap.add_argument("--dv-max", type=float, default=0.8)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", help="keep the run's trajectory, summary and meshes here (default: a temporary directory)")
     args = ap.parse_args()
     from shellinfer.solver import simulate
     from shellinfer.solver.energy.bending import HAVE_NUMBA
@@ -33,7 +34,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         res = simulate(args.fvk, args.poisson, vertices=args.vertices, dv_max=args.dv_max, seed=args.seed,
-                       out_dir=tmp)
+                       out_dir=args.out or tmp)
         wall = time.perf_counter() - t0
     s = res.summary
     c = s["counters"]
@@ -45,6 +46,7 @@ def main():
         "dv_reached": s["dv_reached"], "stop_reason": s["stop_reason"],
         "equilibria": s["steps"], "wall_s": round(wall, 1), "s_per_equilibrium": round(wall / max(1, s["steps"]), 2),
         "newton_iterations": c["newton_iterations"], "factorizations": c["factorizations"],
+        "analyses": c.get("analyses"),
         "factor_s": round(c["factor_seconds"], 1), "derivatives_s": round(c["derivative_seconds"], 1),
         "escapes": c["escapes"], "peak_rss_mb": round(peak_mb),
         "buckle1_dv_over_v": s["buckle1_dv_over_v"], "buckle1_theory": s["theory"]["buckle1_dv_over_v"],
