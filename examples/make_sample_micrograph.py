@@ -2,7 +2,7 @@
 
 What it shows: how the synthetic micrographs used by the examples are made. A procedural deflated
 capsule (shellinfer.image.synthetic) with one polygonal depression of W = 9 s-cones, rim half-angle
-theta = 1.30 rad (an inverted spherical cap: DeltaV/V = (1 - cos theta)^2 (2 + cos theta) / 2 = 0.60),
+theta = 1.00 rad (an inverted spherical cap: DeltaV/V = (1 - cos theta)^2 (2 + cos theta) / 2 = 0.27),
 capsule radius 150 px, seen face-on under Lambertian shading, with camera noise (seed 2012).
 At 0.25 um per pixel the capsule radius is 37.5 um. No real micrograph is shipped (none with a known
 W is publicly available); this image is synthetic and says so in its name and here.
@@ -18,7 +18,7 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_OUT = os.path.join(HERE, "data", "capsule_polygonal.png")
-RIM_ANGLE = 1.30
+RIM_ANGLE = 1.00
 FOLDS = 9
 SEED = 2012
 

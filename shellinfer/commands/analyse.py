@@ -38,6 +38,11 @@ def _finite(v):
 def observation_base(measurement, row: dict) -> dict:
     """Observation fields from one CapsuleMeasurement and its ``to_row`` dict (um columns)."""
     state = getattr(measurement, "state", None) or None
+    if state == "unknown":
+        from ..errors import MeasurementError
+
+        raise MeasurementError(f"the capsule could not be measured ({row.get('error') or 'state unknown'}); "
+                               "nothing to invert")
     base = {"state": state}
     if state == "polygonal" and _finite(measurement.folds):
         base["folds"] = float(measurement.folds)

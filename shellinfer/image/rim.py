@@ -92,8 +92,8 @@ def sphere_profile(P: np.ndarray, rho: np.ndarray, knot_spacing: float = 0.0) ->
     A = np.column_stack([np.ones_like(nz), nz, nz ** 2, nz ** 3, 1.0 / nz])
 
     def tukey(res):
-        u = res / (4.685 * (1.4826 * np.median(np.abs(res)) + 1e-12))
-        return np.where(np.abs(u) < 1, (1 - u ** 2) ** 2, 0.0)
+        u = np.minimum(np.abs(res / (4.685 * (1.4826 * np.median(np.abs(res)) + 1e-12))), 1.0)
+        return (1 - u ** 2) ** 2  # Tukey biweight (zero beyond |u| = 1)
 
     w = np.ones(ok.sum())
     if knot_spacing > 0:

@@ -42,7 +42,7 @@ def test_make_sample_micrograph(tmp_path):
     path, truth = mod.render(str(tmp_path / "cap.png"))
     assert os.path.getsize(path) < 300_000
     assert truth.folds == 9 and truth.state == "polygonal"
-    assert 0.55 < mod.dv_over_v(mod.RIM_ANGLE) < 0.65
+    assert 0.25 < mod.dv_over_v(mod.RIM_ANGLE) < 0.30  # rim at 0.84 R, inside the measurable band
     bundled = os.path.join(EXAMPLES, "data", "capsule_polygonal.png")
     assert os.path.exists(bundled) and os.path.getsize(bundled) < 300_000
 
