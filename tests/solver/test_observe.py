@@ -59,3 +59,13 @@ def test_two_dimples_are_reported(geom):
     x = _mirrored(x, [0, 0, -1], 0.5)
     ob = _observe(geom, x)
     assert ob.state == "multi" and ob.n_dimples == 2
+
+
+@pytest.mark.parametrize("W,amp", [(2, 0.08), (6, 0.003)])
+def test_oval_or_faint_undulation_is_not_polygonal(geom, W, amp):
+    """Polygonal needs W >= 3 (m = 2 is an oval rim, not s-cones) and a rim amplitude of at
+    least 1 % of its radius (opening angle modulation amp = 0.3 % gives ~0.2 %)."""
+    x = _mirrored(geom.x0, [0.7, 0.1, -0.7], 1.0, W=W, amp=amp)
+    ob = _observe(geom, x)
+    assert ob.state == "axisymmetric"
+    assert ob.folds == 0
