@@ -19,6 +19,10 @@ class CircleFit:
     r_sd: float
     rms: float
     inliers: np.ndarray
+    # Largest significant harmonic (order 2..12) of the radial residuals, relative to r, and its order
+    # (see :func:`outline_modulation`); 0 when none stands out of the residual noise.
+    modulation: float = 0.0
+    modulation_order: int = 0
 
 
 def _kasa(x, y):
@@ -28,6 +32,29 @@ def _kasa(x, y):
     (D, E, F), *_ = np.linalg.lstsq(A, b, rcond=None)
     cx, cy = -D / 2, -E / 2
     return cx, cy, np.sqrt(max(cx * cx + cy * cy - F, 1e-12))
+
+
+def outline_modulation(x, y, fit: CircleFit, *, kmax: int = 12, corr_len: float = 1.0,
+                       snr_min: float = 5.0) -> tuple[float, int]:
+    """Largest harmonic of the radial residuals d_i - r = sum_k a_k cos k phi + b_k sin k phi, 2 <= k <= kmax.
+
+    Returns (sqrt(a_k^2 + b_k^2) / r, k) for the largest one if it exceeds ``snr_min`` standard errors
+    (residual scatter after the fit, sqrt(2 / n) per coefficient, inflated by sqrt(corr_len)), else (0, 0).
+    """
+    x, y = np.asarray(x, float)[fit.inliers], np.asarray(y, float)[fit.inliers]
+    if len(x) < 4 * kmax + 8:
+        return 0.0, 0
+    ph = np.arctan2(y - fit.y, x - fit.x)
+    res = np.hypot(x - fit.x, y - fit.y) - fit.r
+    k = np.arange(1, kmax + 1)
+    A = np.column_stack([np.ones_like(ph), np.cos(ph[:, None] * k), np.sin(ph[:, None] * k)])
+    coef, *_ = np.linalg.lstsq(A, res, rcond=None)
+    amp = np.hypot(coef[1:kmax + 1], coef[kmax + 1:])[1:]  # orders 2..kmax
+    se = np.std(res - A @ coef) * np.sqrt(2.0 / len(x) * max(corr_len, 1.0))
+    j = int(np.argmax(amp))
+    if not amp[j] > snr_min * se:
+        return 0.0, 0
+    return float(amp[j] / fit.r), j + 2
 
 
 def fit_circle(x, y, *, corr_len: float = 1.0, n_iter: int = 6) -> CircleFit | None:

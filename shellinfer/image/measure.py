@@ -18,6 +18,10 @@ log = logging.getLogger(__name__)
 
 NAN = float("nan")
 CLIPPED_MIN = 0.05  # fraction of azimuths at the search limit above which the rim radius is censored
+# Outline harmonic (order >= 2, relative to R) above which the silhouette is not a sphere's: the depression
+# reaches the outline. Solver shells (gamma 9330): 0.5 % with the rim at 0.89 R, 1.1 % at 0.92 R, 3.6-4.8 %
+# deeper; spheres and procedural dimples (silhouette exactly round) at most 0.7 % (matte edge bias).
+OUTLINE_MODULATION_MAX = 0.01
 
 
 def dv_over_v_cap(rim_radius, radius, rim_radius_sd=0.0, radius_sd=0.0):
@@ -71,6 +75,7 @@ class CapsuleMeasurement:
     fold_angles_rad: tuple = field(default=())
     rim_modulation: float = NAN  # rms of r(phi) - r0 (harmonics >= 2) relative to r0
     rim_clipped_fraction: float = 0.0  # azimuths with the rim at the outer search limit (see docs/image.md)
+    outline_modulation: float = 0.0  # largest significant outline harmonic (order >= 2) relative to R
 
     _LENGTHS = ("capsule_x", "capsule_y", "capsule_radius", "capsule_radius_sd", "rim_x", "rim_y",
                 "rim_radius", "rim_radius_sd")
@@ -120,10 +125,19 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
         r_sd = math.hypot(fit.r_sd, edge_sd)
         near = bool(fit.x - fit.r < 2 or fit.y - fit.r < 2 or fit.x + fit.r > W - 3 or fit.y + fit.r > H - 3)
         base = dict(file=file, page=page, capsule_x_px=fit.x, capsule_y_px=fit.y, capsule_radius_px=fit.r,
-                    capsule_radius_sd_px=r_sd, near_border=near)
+                    capsule_radius_sd_px=r_sd, near_border=near, outline_modulation=fit.modulation)
         rim = find_rim(img, fit.x, fit.y, fit.r, rng=rng, edge_px=_edge_width(fit))
+        # A depression whose rim lies inside the outline leaves the sphere's round silhouette; corners that
+        # push it out (deep polygonal states) put the rim at or beyond the outline band, and the feature
+        # found inside is then the dimple's inner wall (solver shells: 0.73 R against a crest at 0.93 R).
+        deformed = fit.modulation >= OUTLINE_MODULATION_MAX
+        deformed_note = (f"outline not round ({fit.modulation_order}-fold, {100 * fit.modulation:.1f} % of R): the "
+                         "depression reaches the silhouette") if deformed else ""
         if not rim.found:
-            if rim.coverage < 0.75 or "too small" in rim.reason or "not separable" in rim.reason:
+            if deformed and rim.coverage >= 0.75:
+                out.append(CapsuleMeasurement(**base, state="unknown", error=f"{deformed_note}; rim not measured",
+                                              rim_clipped_fraction=rim.clipped_fraction))
+            elif rim.coverage < 0.75 or "too small" in rim.reason or "not separable" in rim.reason:
                 out.append(CapsuleMeasurement(**base, state="unknown", error=rim.reason,
                                               rim_clipped_fraction=rim.clipped_fraction))
             else:
@@ -146,6 +160,12 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
             r_rim, r_rim_sd = rim.radius_px + half, math.hypot(rim.radius_sd_px, half)
             note = (f"rim at the outer search limit ({rim.search_limit_px / fit.r:.2f} R) on {100 * f:.0f} % of "
                     "azimuths: rim radius and dV/V censored, their sd spans the possible range")
+        if deformed:
+            # The rim lies somewhere between the feature found and the outline: report the middle of
+            # [r0, R] with the half-width in the sd (this range contains the clipped one above).
+            half = 0.5 * max(fit.r - rim.radius_px, 0.0)
+            r_rim, r_rim_sd = rim.radius_px + half, math.hypot(rim.radius_sd_px, half)
+            note = f"{deformed_note}: rim radius and dV/V censored, their sd spans [rim found, R]"
         th, dv, dv_sd = dv_over_v_cap(r_rim, fit.r, r_rim_sd, r_sd)
         fc = count_folds(img, fit.x, fit.y, rim)
         c = rim.curve
@@ -156,11 +176,18 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
             # modulation (same derivative as the rim-radius error).
             _, _, dv_mod = dv_over_v_cap(r_rim, fit.r, modulation * r_rim, 0.0)
             dv_sd = math.hypot(dv_sd, dv_mod)
+        folds, folds_sd, conf, state, angles = (fc.folds if fc.state == "polygonal" else 0, fc.folds_sd,
+                                                fc.confidence, fc.state, fc.angles_rad)
+        if deformed and fc.state != "polygonal" and fit.modulation_order >= 3:
+            # An axisymmetric shell has a round silhouette face-on: a k-fold outline (k >= 3, >= 1 % of R)
+            # is itself the corners' signature (solver shells: k = W on all deep states) when the rim cues
+            # failed; k could still be a multiple or divisor of W, hence sd 1 and confidence 0.5.
+            folds, folds_sd, conf, state, angles = fit.modulation_order, 1.0, 0.5, "polygonal", ()
+            note += f"; W from the outline's {fit.modulation_order}-fold shape (rim cues: {fc.state})"
         out.append(CapsuleMeasurement(
             **base, error=note, rim_x_px=rim.x_px, rim_y_px=rim.y_px, rim_radius_px=r_rim,
             rim_radius_sd_px=r_rim_sd, rim_angle_rad=th, dv_over_v=dv, dv_over_v_sd=dv_sd,
-            folds=fc.folds if fc.state == "polygonal" else 0, folds_sd=fc.folds_sd,
-            folds_confidence=fc.confidence, state=fc.state, fold_angles_rad=fc.angles_rad,
+            folds=folds, folds_sd=folds_sd, folds_confidence=conf, state=state, fold_angles_rad=angles,
             rim_modulation=modulation, rim_clipped_fraction=rim.clipped_fraction))
     return out
 

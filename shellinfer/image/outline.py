@@ -16,11 +16,11 @@
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .fitting import CircleFit, fit_circle
+from .fitting import CircleFit, fit_circle, outline_modulation
 
 log = logging.getLogger(__name__)
 
@@ -220,4 +220,11 @@ def refine_outline(img: np.ndarray, cand: Candidate, others=(), *, n_rays: int |
         return None
     # Rays closer than ~2 px of arc (the blur) share their noise.
     corr = max(1.0, 2.0 / (2 * np.pi * r0 / n_rays))
-    return fit_circle(np.array(ex), np.array(ey), corr_len=corr)
+    ex, ey = np.array(ex), np.array(ey)
+    fit = fit_circle(ex, ey, corr_len=corr)
+    if fit is None:
+        return None
+    # A sphere's silhouette is a circle whatever its depression, as long as the rim stays inside it; a
+    # polygonal outline means the depression's corners push the silhouette out (measure.py).
+    amp, k = outline_modulation(ex, ey, fit, corr_len=corr)
+    return replace(fit, modulation=amp, modulation_order=k)
