@@ -145,7 +145,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         dv_new = min(settings.dv_max, dv_prev + step)
         x_last = xs[-1]
         v_t = V0 * (1.0 - dv_new)
-        spherical = records[-1].state == "spherical"
+        spherical = on_spherical_branch(records)
         if spherical:
             solver.release_dimple()
         # Predictor: the branch tangent from the last equilibrium's factorisation (newton.py);
@@ -185,7 +185,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         xs = [xs[-1], eq.x]
         dvs = [dvs[-1], dv_new]
         # Abrupt: leaving the sphere or a pressure drop (axisymmetric <-> polygonal is gradual).
-        abrupt = (prev.state == "spherical" and rec.state != "spherical") or \
+        abrupt = (on_spherical_branch(records[:-1]) and not on_spherical_branch(records)) or \
             rec.pressure_over_landau < 0.8 * prev.pressure_over_landau
         if abrupt:
             step = max(settings.step_min, 0.25 * step)
@@ -194,6 +194,15 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         elif eq.iterations <= 15:
             step = min(settings.step_max, 1.5 * step)
     return records, stop, solver
+
+
+def on_spherical_branch(records) -> bool:
+    """True until the first non-spherical equilibrium. Once buckled, a later state observed as
+    ``spherical`` is a failed observation (deep depressions past dV/V ~0.7, whose rim nears the
+    equator, defeat observe.py's outer-sphere fit), not a return to the sphere: it must not restart
+    the spherical-branch logic (measured: at gamma = 4630 that restart from Pogorelov's shape at
+    dV/V 0.736 failed five times and ended the run)."""
+    return bool(records) and all(r.state == "spherical" for r in records)
 
 
 def transitions(records, material: Material) -> dict:

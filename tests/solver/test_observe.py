@@ -69,3 +69,16 @@ def test_oval_or_faint_undulation_is_not_polygonal(geom, W, amp):
     ob = _observe(geom, x)
     assert ob.state == "axisymmetric"
     assert ob.folds == 0
+
+
+def test_spherical_branch_ends_at_the_first_buckled_state():
+    from types import SimpleNamespace
+
+    from shellinfer.solver.deflate import on_spherical_branch
+
+    rec = [SimpleNamespace(state=s) for s in ("spherical", "spherical", "axisymmetric", "polygonal", "spherical")]
+    assert on_spherical_branch(rec[:2])
+    assert not on_spherical_branch(rec[:3])
+    # A deep state misread as spherical does not put the deflation back on the spherical branch.
+    assert not on_spherical_branch(rec)
+    assert not on_spherical_branch([])
