@@ -77,7 +77,7 @@ class EquilibriumRecord:
 def observe(model: ShellModel, x: np.ndarray):
     g = model.geometry
     c = bending.mean_curvature(x, g.stencil, g.faces)
-    return observe_shape(x, g.faces, g.edges, d_over_r=model.material.d_over_r, face_curvature=c)
+    return observe_shape(x, g.faces, g.edges, d_over_r=model.material.d_over_r, face_curvature=c, x_rest=g.x0)
 
 
 def mirror_buckled(model: ShellModel, v_target: float, axis: np.ndarray) -> np.ndarray:

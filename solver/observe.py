@@ -56,11 +56,19 @@ def _fit_sphere(p: np.ndarray) -> tuple[np.ndarray, float]:
 
 def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over_r: float,
                   face_curvature: np.ndarray | None = None, snr_threshold: float = 6.0,
-                  min_amplitude: float = 0.01) -> ShapeObservation:
+                  min_amplitude: float = 0.01, x_rest: np.ndarray | None = None) -> ShapeObservation:
+    """``x_rest``: the rest positions in the same (gauge-fixed) frame, when known. The outer
+    sphere is then seeded with the least displaced 40 % of the vertices: without it the seed is
+    the outer 40 % by distance from the centroid, which past dV/V ~0.65 (opening angle > 75 deg)
+    picks up the inverted cap, itself a sphere of radius R, and the depression is lost."""
     n = len(x)
     c = x.mean(0)
     r = np.linalg.norm(x - c, axis=1)
-    outer = r >= np.quantile(r, 0.6)
+    if x_rest is not None:
+        moved = np.linalg.norm(x - x_rest, axis=1)
+        outer = moved <= np.quantile(moved, 0.4)
+    else:
+        outer = r >= np.quantile(r, 0.6)
     for _ in range(3):
         c, R = _fit_sphere(x[outer])
         r = np.linalg.norm(x - c, axis=1)

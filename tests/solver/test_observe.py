@@ -82,3 +82,14 @@ def test_spherical_branch_ends_at_the_first_buckled_state():
     # A deep state misread as spherical does not put the deflation back on the spherical branch.
     assert not on_spherical_branch(rec)
     assert not on_spherical_branch([])
+
+
+def test_deep_depression_needs_the_rest_positions(geom):
+    """dV/V = 0.68 (opening angle 1.35 rad): seeded with the least displaced vertices the outer
+    sphere is the undeformed part; seeded by distance from the centroid it is the inverted cap."""
+    x = _mirrored(geom.x0, [0.7, 0.1, -0.7], 1.35, W=5, amp=0.04)
+    c = bending.mean_curvature(x, geom.stencil, geom.faces)
+    ob = observe_shape(x, geom.faces, geom.edges, d_over_r=0.01, face_curvature=c, x_rest=geom.x0)
+    assert ob.state == "polygonal" and ob.folds == 5
+    assert ob.rim_angle_rad == pytest.approx(1.35, abs=0.06)
+    assert _observe(geom, x).state != "polygonal"  # without x_rest: the old failure
