@@ -137,6 +137,14 @@ def gauge_dofs(x0: np.ndarray) -> np.ndarray:
     return np.array([3 * a, 3 * a + 1, 3 * a + 2, 3 * b, 3 * b + 1, 3 * c + 1], dtype=np.int64)
 
 
+def axis_frame(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit axis and two unit vectors completing a right-handed orthonormal frame with it."""
+    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return axis, e1, np.cross(axis, e1)
+
+
 def perturb(x: np.ndarray, amplitude: float, rng: np.random.Generator) -> np.ndarray:
     """Seeded symmetry-breaking perturbation: independent radial displacements of each vertex,
     uniform in [-amplitude, amplitude] (in units of R), applied to the initial (not the rest)

@@ -34,7 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .linalg import BorderedPattern, KKTSolver, lowest_projected_eigenpair
-from .mesh import gauge_dofs
+from .mesh import axis_frame, gauge_dofs
 from .model import ShellModel
 
 log = logging.getLogger(__name__)
@@ -111,29 +111,28 @@ class NewtonSolver:
         """Fix the dimple's position in the material frame at its value in x (module doc)."""
         g = self.model.geometry
         x0, A = g.x0, g.vertex_areas()
-        axis = axis / np.linalg.norm(axis)
-        e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
-        e1 /= np.linalg.norm(e1)
+        _, e1, e2 = axis_frame(axis)
         cols = []
-        for e in (e1, np.cross(axis, e1)):
+        for e in (e1, e2):
             w = A * (x0 @ e)
             m = (w[:, None] * x0).sum(0) / A.sum()  # the centroid term, translation invariance
             cols.append((w[:, None] * x0 - A[:, None] * m[None, :]).ravel())
         C = np.column_stack(cols)
-        self.hold = (C, C.T @ x.ravel())
         if 3 not in self._kkts:
             self._kkts[3] = KKTSolver(BorderedPattern(g.hess_indptr, g.hess_indices, self.pinned, k=3),
                                       self.settings.backend)
-        self.kkt = self._kkts[3]
-        self._last = None
-        self._mu_pd = None
-        self._eigvec = None
+        self._set_hold((C, C.T @ x.ravel()))
 
     def release_dimple(self):
-        if self.hold is not None:
+        self._set_hold(None, keep_predictor=self.hold is None)
+
+    def _set_hold(self, hold, keep_predictor=False):
+        """Switch the constraint set (its KKT solver) and forget the shift and eigenvector
+        guesses; the tangent predictor survives only when the set does not change."""
+        self.hold = hold
+        self.kkt = self._kkts[self.n_constraints]
+        if not keep_predictor:
             self._last = None
-        self.hold = None
-        self.kkt = self._kkts[1]
         self._mu_pd = None
         self._eigvec = None
 
@@ -267,18 +266,17 @@ class NewtonSolver:
             free = self._free_mask
             mult = np.linalg.lstsq(gV[free], gE[free], rcond=None)[0]
             lam = float(mult[0])
-            r = gE - gV @ mult
+            r_all = gE - gV @ mult
+            r = self._free(r_all)
             if k == 1:
-                res = self.residual(r)  # all DOFs: the gauge reactions vanish at equilibrium
+                res = self.residual(r_all)  # all DOFs: the gauge reactions vanish at equilibrium
                 hold_force = pin_reaction = 0.0
             else:
-                # The dimple constraints are not rotation invariant: the pins take the torque
-                # of their reaction, which is part of the (reported) holding force.
-                # It is a few concentrated vertex forces (reported as pin_reaction).
-                pin_reaction = self.residual(r - self._free(r))
-                res = self.residual(self._free(r))
+                # The dimple constraints are not rotation invariant: the pins take the torque of
+                # their reaction, a few concentrated vertex forces (reported as pin_reaction).
+                res = self.residual(r)
+                pin_reaction = self.residual(r_all - r)
                 hold_force = self.residual(gV[:, 1:] @ mult[1:])
-            r = self._free(r)
             a_data = HE.data - lam * HV.data
             scale = float(np.abs(HE.diagonal()).mean())
             if damped and damped % 4 and res > 1e-2 and self._mu_pd:

@@ -29,6 +29,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from .mesh import axis_frame
+
 
 @dataclass(frozen=True)
 class ShapeObservation:
@@ -96,10 +98,7 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
         axis = -u.mean(0)
     else:
         axis = (x[main] - c).mean(0)
-    axis /= np.linalg.norm(axis)
-    e1 = np.cross(axis, [1.0, 0, 0] if abs(axis[0]) < 0.9 else [0, 1.0, 0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(axis, e1)
+    axis, e1, e2 = axis_frame(axis)
     q = x - c
     z = q @ axis
     rho = np.hypot(q @ e1, q @ e2)
