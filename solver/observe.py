@@ -1,13 +1,17 @@
 """Shape observables of a deflated shell (SPEC 4): state, dimple axis, rim, depth, folds W.
 
 Pure functions of the current positions and the mesh. Method:
-- a sphere is fitted to the outer (undeformed) part; vertices well inside it
-  (r < R_fit - delta) form the depressed region, split into connected components
+- a sphere is fitted to the outer (undeformed) part; vertices well inside it form the
+  depressed region (with the rest positions: moved inward along their rest normal by more
+  than delta; without: r < R_fit - delta), split into connected components
   (several significant components: state ``multi``, reported, not hidden);
 - the dimple axis points from the sphere centre away from the centroid of the undeformed part;
 - the rim is the fold ridge around the depression: per azimuth, the centroid of the
   squared mean curvature over the faces of the band around the region's boundary.
-  Its face-on radius r_rim gives theta_rim = asin(r_rim / R_fit);
+  Its face-on radius is r_rim, its mean polar angle from the axis theta_rim; the rim outline
+  is the ridge's position (rho, z) in the meridian plane per azimuth, whose mode amplitude
+  a_W = sqrt(a_rho^2 + a_z^2) is tested below (face-on alone, a_rho = cos(theta) R a_theta
+  vanishes as the rim nears the equator);
 - W is the dominant azimuthal Fourier mode (m >= 2) of the depth undulation in an annulus
   inside the rim (folds run inwards from the s-cones); the depression is ``polygonal``
   when axisymmetry is lost (SPEC 4; paper section 4.1, first criterion): a mode W >= 3 (a
@@ -59,24 +63,42 @@ def _fit_sphere(p: np.ndarray) -> tuple[np.ndarray, float]:
 def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over_r: float,
                   face_curvature: np.ndarray | None = None, snr_threshold: float = 6.0,
                   min_amplitude: float = 0.01, x_rest: np.ndarray | None = None) -> ShapeObservation:
-    """``x_rest``: the rest positions in the same (gauge-fixed) frame, when known. The outer
-    sphere is then seeded with the least displaced 40 % of the vertices: without it the seed is
-    the outer 40 % by distance from the centroid, which past dV/V ~0.65 (opening angle > 75 deg)
-    picks up the inverted cap, itself a sphere of radius R, and the depression is lost."""
+    """``x_rest``: the rest positions in the same (gauge-fixed) frame, when known.
+
+    Without it the depressed region is geometric: r < R_fit - delta from the fitted outer
+    sphere. That fails for deep depressions: an inverted cap mirrored through the plane
+    z = 1 - h lies at r^2 = R^2 - 4 s (1 - h) R (s: the height the point was mirrored by), so as
+    the rim nears the equator (h -> R) the cap approaches the outer sphere itself and the
+    depression disappears (measured: procedural caps lost from 1.45 rad, a solver cup at
+    gamma = 1.49e4 misread from dV/V 0.72). With ``x_rest`` the criterion is material: a vertex
+    is depressed when it has moved inward along its rest normal n0 by more than delta relative to
+    the outer sphere, (x - c - R n0) . n0 < -delta; the mirrored point's inward motion is 2 s z,
+    large at any depth. The outer sphere (c, R) is fitted to the non-depressed vertices (seeded
+    by the least displaced 40 %); tangential sliding of the material changes the test only at
+    second order."""
     n = len(x)
     c = x.mean(0)
     r = np.linalg.norm(x - c, axis=1)
     if x_rest is not None:
+        n0 = x_rest - x_rest.mean(0)
+        n0 /= np.linalg.norm(n0, axis=1, keepdims=True)
         moved = np.linalg.norm(x - x_rest, axis=1)
         outer = moved <= np.quantile(moved, 0.4)
+        for _ in range(4):
+            c, R = _fit_sphere(x[outer])
+            r = np.linalg.norm(x - c, axis=1)
+            inward = np.einsum("ij,ij->i", x - c - R * n0, n0)
+            scale = 1.4826 * np.median(np.abs(inward[outer])) + 1e-12
+            outer = np.abs(inward) < max(4 * scale, 1e-4)
+        resid = inward
     else:
         outer = r >= np.quantile(r, 0.6)
-    for _ in range(3):
-        c, R = _fit_sphere(x[outer])
-        r = np.linalg.norm(x - c, axis=1)
-        resid = r - R
-        scale = 1.4826 * np.median(np.abs(resid[outer])) + 1e-12
-        outer = np.abs(resid) < max(4 * scale, 1e-4)
+        for _ in range(3):
+            c, R = _fit_sphere(x[outer])
+            r = np.linalg.norm(x - c, axis=1)
+            resid = r - R
+            scale = 1.4826 * np.median(np.abs(resid[outer])) + 1e-12
+            outer = np.abs(resid) < max(4 * scale, 1e-4)
     delta = max(0.02, 8.0 * scale, 2.0 * d_over_r)
     dimple = resid < -delta
     none = ShapeObservation("spherical", 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), R)
@@ -120,16 +142,20 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
     bins = ((f_phi + np.pi) / (2 * np.pi) * nb).astype(int) % nb
     wsum = np.bincount(bins, weights=w, minlength=nb)
     rho_bin = np.bincount(bins, weights=w * f_rho, minlength=nb) / np.maximum(wsum, 1e-300)
+    # The rim as a curve in the meridian planes, (rho, z) per azimuth: its face-on radius alone
+    # hides an undulation near the equator, where the rim moves along z (d rho = cos(theta) R d theta).
+    f_z = fc @ axis
+    z_bin = np.bincount(bins, weights=w * f_z, minlength=nb) / np.maximum(wsum, 1e-300)
     ok = wsum > 0
     if ok.sum() < 8:
         return none
     centers = (np.arange(nb) + 0.5) / nb * 2 * np.pi - np.pi
     rho_bin = np.interp(centers, centers[ok], rho_bin[ok], period=2 * np.pi)
+    z_bin = np.interp(centers, centers[ok], z_bin[ok], period=2 * np.pi)
+    th_bin = np.arctan2(rho_bin, z_bin)
     r_rim = float(rho_bin.mean())
-    z_rim = float(np.average(z[boundary]))
-    theta = float(np.arcsin(min(1.0, r_rim / R)))
-    if z_rim < 0:
-        theta = np.pi - theta
+    # Opening angle: the rim's mean polar angle (asin(r_rim / R) is ill-conditioned near the equator).
+    theta = float(th_bin.mean())
     # Depth: from the undeformed sphere's pole (z = R) to the bottom of the depression.
     near_axis = main & (rho < 0.3 * max(r_rim, 1e-6))
     z_bottom = float(z[near_axis].min() if near_axis.any() else z[main].min())
@@ -152,7 +178,9 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
         m_star = k + 2
         snr = float(cand[k] / (np.median(cand) + 1e-300))
         # Rim outline spectrum: the mode must stand out of the outline's own noise floor.
-        rim_spec = np.abs(np.fft.rfft(rho_bin)) * 2 / nb
+        # Amplitude of the rim's displacement in the meridian plane, sqrt(a_rho^2 + a_z^2): the
+        # face-on amplitude for shallow rims, not suppressed near the equator.
+        rim_spec = np.hypot(np.abs(np.fft.rfft(rho_bin)), np.abs(np.fft.rfft(z_bin))) * 2 / nb
         a_w = rim_spec[m_star] if m_star < len(rim_spec) else 0.0
         floor = np.median(rim_spec[2:m_max + 1]) + 1e-12 * r_rim
         snr = float(min(snr, a_w / floor))

@@ -22,7 +22,7 @@ TRAJECTORY_COLUMNS = {
     "energy_surface": ("float", "solver energy unit", "effective surface-tension term"),
     "state": ("str", "-", "spherical | axisymmetric | polygonal | multi"),
     "folds": ("int", "1", "number W of s-cones (0 unless polygonal)"),
-    "rim_angle_rad": ("float", "rad", "opening half-angle theta_rim of the dimple (NaN when spherical)"),
+    "rim_angle_rad": ("float", "rad", "opening half-angle theta_rim of the dimple: mean polar angle of the rim ridge from the outer sphere's centre (NaN when spherical)"),
     "rim_radius_over_r": ("float", "1", "rim radius / R"),
     "depth_over_r": ("float", "1", "dimple depth / R"),
     "converged": ("bool", "-", "the minimisation met its tolerance"),

@@ -84,12 +84,22 @@ def test_spherical_branch_ends_at_the_first_buckled_state():
     assert not on_spherical_branch([])
 
 
-def test_deep_depression_needs_the_rest_positions(geom):
-    """dV/V = 0.68 (opening angle 1.35 rad): seeded with the least displaced vertices the outer
-    sphere is the undeformed part; seeded by distance from the centroid it is the inverted cap."""
-    x = _mirrored(geom.x0, [0.7, 0.1, -0.7], 1.35, W=5, amp=0.04)
+@pytest.mark.parametrize("theta0", [1.35, 1.45, 1.52])
+@pytest.mark.parametrize("W,amp", [(0, 0.0), (5, 0.04), (8, 0.03)])
+def test_deep_depression_with_rest_positions(geom, theta0, W, amp):
+    """Opening angles 1.35-1.52 rad (a mirrored cap reaches dV/V 0.8 at ~1.40): the material
+    criterion (inward motion along the rest normal) keeps the depression, the meridian-plane rim
+    outline keeps W (face-on, the undulation vanishes near the equator)."""
+    x = _mirrored(geom.x0, [0.7, 0.1, -0.7], theta0, W=W, amp=amp)
     c = bending.mean_curvature(x, geom.stencil, geom.faces)
     ob = observe_shape(x, geom.faces, geom.edges, d_over_r=0.01, face_curvature=c, x_rest=geom.x0)
-    assert ob.state == "polygonal" and ob.folds == 5
-    assert ob.rim_angle_rad == pytest.approx(1.35, abs=0.06)
-    assert _observe(geom, x).state != "polygonal"  # without x_rest: the old failure
+    assert ob.state == ("polygonal" if W else "axisymmetric") and ob.folds == W
+    assert ob.rim_angle_rad == pytest.approx(theta0, abs=0.06)
+    assert ob.depth_over_r == pytest.approx(2 * (1 - np.cos(theta0)), rel=0.1)
+
+
+def test_deep_depression_is_lost_without_rest_positions(geom):
+    """The geometric criterion r < R_fit - delta: an inverted cap at 1.45 rad lies almost on the
+    outer sphere (r^2 = R^2 - 4 s (1 - h) R) and the depression is lost (the old failure)."""
+    x = _mirrored(geom.x0, [0.7, 0.1, -0.7], 1.45)
+    assert _observe(geom, x).state == "spherical"
