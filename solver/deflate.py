@@ -23,7 +23,7 @@ from .model import ShellModel
 from .newton import NewtonSettings, NewtonSolver
 from .observe import observe_shape
 from .energy import bending
-from .mesh import perturb
+from .mesh import axis_frame, perturb
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +39,14 @@ class DeflationSettings:
     sphere_max_iter: int = 30     # Newton iterations allowed on the spherical branch
     hold_dimple: bool = True      # after buckling, fix the dimple's position (newton.py)
     tangent_predictor: bool = True  # first-order continuation (else secant)
+    # Fold-branch selection (see probe_folds): at these dV/V, once polygonal, W-fold candidates
+    # W + fold_probe_offsets are relaxed at the same volume and the lowest-energy stable state
+    # is continued. () turns it off (strict quasi-static continuation).
+    fold_probe_dv: tuple = ()
+    fold_probe_offsets: tuple = (1, 2, 3)
+    fold_probe_amplitude: float = 0.06   # opening-angle modulation of the candidate caps
+    fold_probe_max_iter: int = 150
+    fold_probe_coarse_vertices: int = 2562  # candidates relaxed there first, then carried over
     newton: NewtonSettings = field(default_factory=NewtonSettings)
 
 
@@ -72,6 +80,7 @@ class EquilibriumRecord:
     pin_reaction: float
     converged: bool
     wall_seconds: float
+    fold_probe: str = ""           # "W4 -> W6 (dE -2.31)" when branch selection switched here
 
 
 def observe(model: ShellModel, x: np.ndarray):
@@ -111,7 +120,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
     xs = [eq.x]
     dvs = [0.0]
 
-    def record(step, dv, eq):
+    def record(step, dv, eq, probe_note=""):
         et = model.energy_terms(eq.x)
         ob = observe(model, eq.x)
         rec = EquilibriumRecord(
@@ -123,7 +132,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             depth_over_r=ob.depth_over_r, stable=eq.stable, newton_iterations=eq.iterations,
             escapes=eq.escapes, residual=eq.residual, hold_force=eq.hold_force,
             pin_reaction=eq.pin_reaction, converged=eq.converged,
-            wall_seconds=time.perf_counter() - t_start)
+            wall_seconds=time.perf_counter() - t_start, fold_probe=probe_note)
         records.append(rec)
         if on_equilibrium is not None:
             on_equilibrium(rec, eq.x)
@@ -136,6 +145,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
     step = settings.step_initial
     k = 0
     stop = "reached dv_max"
+    pending_probes = sorted(settings.fold_probe_dv)
     while dvs[-1] < settings.dv_max - 1e-12:
         dv_prev = dvs[-1]
         limit = settings.step_max
@@ -179,9 +189,16 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             log.info("no convergence at dV/V = %.4f (residual %.2e after %d iterations, %d escapes): "
                      "halving the step to %.2e", dv_new, eq.residual, eq.iterations, eq.escapes, step)
             continue
+        probe_note = ""
+        if pending_probes and dv_new >= pending_probes[0] - 1e-12 and not spherical:
+            ob = observe(model, eq.x)
+            if ob.state == "polygonal":
+                while pending_probes and dv_new >= pending_probes[0] - 1e-12:
+                    pending_probes.pop(0)
+                eq, probe_note = probe_folds(model, solver, eq, ob, v_t, settings, rng)
         k += 1
         prev = records[-1]
-        rec = record(k, dv_new, eq)
+        rec = record(k, dv_new, eq, probe_note)
         xs = [xs[-1], eq.x]
         dvs = [dvs[-1], dv_new]
         # Abrupt: leaving the sphere or a pressure drop (axisymmetric <-> polygonal is gradual).
@@ -194,6 +211,89 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         elif eq.iterations <= 15:
             step = min(settings.step_max, 1.5 * step)
     return records, stop, solver
+
+
+def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float,
+                settings: DeflationSettings, rng: np.random.Generator):
+    """Fold-branch selection at imposed volume: returns (equilibrium to continue from, note).
+
+    A quasi-static continuation follows the fold branch on which the wrinkles nucleated: every
+    W-branch is a local minimum and the s-cones never renumber unless their branch dies.
+    Measured (2,562 vertices, dV/V 0.6, caps of W folds relaxed at fixed volume): at gamma = 9330,
+    nu = 0.3 the minima found have W = 3-5 within ~2 kappa of each other (E ~ 111 kappa; W = 5, 6
+    starts fall back to W = 4, one W = 4 state probed +1/+2 reached a W = 3 state 1.5 kappa lower);
+    at gamma = 6.06e4, nu = 0.5 W = 6 is lowest (138.9 kappa; W = 4: 140.5, W = 8: 146.4), while
+    the 10,242-vertex continuation keeps W = 4-5 from the nucleation at dV/V ~0.05. The paper's W grows
+    with deflation ("first does W decrease ... then it increases again"), so its shells do
+    renumber. Candidates: Pogorelov caps of the same volume (mirror plane h from
+    2 pi h^2 (3 - h) / 3 = DeltaV), axis = the observed dimple axis, opening angle modulated as
+    theta (1 + a cos(m phi)), m = W + offset (m >= 3), relaxed by Newton with the dimple held
+    at its new position (first on a coarser icosphere, then on the shell's own mesh). A candidate replaces the current state when it converges to a stable
+    single-dimple polygonal state of lower total energy (Koiter + stretching at the same
+    volume); otherwise the current state is kept (and re-solved, one iteration, so that the
+    tangent predictor and the hold refer to it again)."""
+    from scipy.optimize import brentq
+
+    from .model import build_model
+    from .mesh import prolong
+
+    g = model.geometry
+    axis = np.asarray(ob.axis, float)
+    # Candidates start far from equilibrium (a sharp mirrored crease): on 10,242 vertices such a
+    # relaxation took > 7 min; relaxed on the coarser icosphere first (10-25 s at 2,562) and
+    # carried over (mesh.prolong), the fine solve starts near its minimum.
+    coarse = None
+    if settings.fold_probe_coarse_vertices and settings.fold_probe_coarse_vertices < len(g.x0):
+        coarse = build_model(model.material, settings.fold_probe_coarse_vertices)
+        coarse_solver = NewtonSolver(coarse, solver.settings)
+    start = coarse if coarse is not None else model
+    gs = start.geometry
+    _, e1, e2 = axis_frame(axis)
+    deficit = model.volume0 - v_target
+    h = brentq(lambda h: 2 * np.pi * h**2 * (3 - h) / 3 - deficit, 0.0, 2.0)
+    theta0 = float(np.arccos(np.clip(1.0 - h, -1.0, 1.0)))
+    z = gs.x0 @ axis
+    phi = np.arctan2(gs.x0 @ e2, gs.x0 @ e1)
+    spin = float(rng.uniform(0.0, 2 * np.pi))
+    e_cur = model.energy(eq.x)
+    best, best_e, best_w = None, e_cur, ob.folds
+    hold = solver.hold
+    for off in settings.fold_probe_offsets:
+        m = ob.folds + int(off)
+        if m < 3:
+            continue
+        theta = theta0 * (1.0 + settings.fold_probe_amplitude * np.cos(m * (phi - spin)))
+        over = np.clip(z - np.cos(theta), 0.0, None)
+        x_c = gs.x0 - 2.0 * over[:, None] * axis[None, :]
+        if coarse is not None:
+            vc = coarse.volume0 * v_target / model.volume0
+            x_c = coarse.project_volume(x_c, vc)
+            coarse_solver.hold_dimple(x_c, axis)
+            pre = coarse_solver.solve(x_c, vc, rng, max_iter=settings.fold_probe_max_iter)
+            if not pre.converged:
+                log.info("fold probe W%d -> W%d: no coarse equilibrium", ob.folds, m)
+                continue
+            x_c = prolong(pre.x, coarse.geometry, g)
+        x_c = model.project_volume(x_c, v_target)
+        if hold is not None:
+            solver.hold_dimple(x_c, np.asarray(observe(model, x_c).axis))
+        cand = solver.solve(x_c, v_target, rng, max_iter=settings.fold_probe_max_iter)
+        if not (cand.converged and cand.stable):
+            log.info("fold probe W%d -> W%d: not converged/stable", ob.folds, m)
+            continue
+        ob_c = observe(model, cand.x)
+        e_c = model.energy(cand.x)
+        log.info("fold probe at dV/V %.3f: W%d (E %.4f) vs candidate %s W%d (E %.4f), %d iterations",
+                 1 - v_target / model.volume0, ob.folds, e_cur, ob_c.state, ob_c.folds, e_c, cand.iterations)
+        if ob_c.state == "polygonal" and ob_c.n_dimples == 1 and e_c < best_e - 1e-6 * abs(best_e):
+            best, best_e, best_w = cand, e_c, ob_c.folds
+    if best is None:
+        solver.restore_hold(hold)
+        return solver.solve(eq.x, v_target, rng), ""
+    if hold is not None:
+        solver.hold_dimple(best.x, np.asarray(observe(model, best.x).axis))
+    again = solver.solve(best.x, v_target, rng)
+    return (again if again.converged else best), f"W{ob.folds} -> W{best_w} (dE {best_e - e_cur:.3g})"
 
 
 def on_spherical_branch(records) -> bool:

@@ -151,3 +151,28 @@ def perturb(x: np.ndarray, amplitude: float, rng: np.random.Generator) -> np.nda
     positions. Mimics the small imperfections of real shells; the rest mesh stays a sphere."""
     r = np.linalg.norm(x, axis=1, keepdims=True)
     return x * (1.0 + amplitude * rng.uniform(-1.0, 1.0, size=(len(x), 1)) / r)
+
+
+def prolong(x_coarse: np.ndarray, coarse: ReferenceGeometry, fine: ReferenceGeometry) -> np.ndarray:
+    """Positions on a finer icosphere from positions on a coarser one of the same family.
+
+    trimesh's icosphere is nested: level k + 1 keeps the vertices of level k first and appends
+    the (re-projected) edge midpoints. A new fine vertex takes the midpoint of the deformed coarse
+    edge whose rest midpoint it is (found by its two nearest coarse rest vertices, at e/2 while
+    any other lies beyond 0.87 e); repeated for several levels. Used to carry a coarse
+    equilibrium onto the fine mesh as a Newton start (the chord midpoints cost a strain of
+    order (e / 2R)^2, relaxed in a few iterations)."""
+    from scipy.spatial import cKDTree
+
+    nc, nf = len(coarse.x0), len(fine.x0)
+    if nf < nc or not np.allclose(fine.x0[:nc], coarse.x0, atol=1e-12):
+        raise ValueError(f"the {nf}-vertex icosphere does not refine the {nc}-vertex one")
+    x = np.asarray(x_coarse, float)
+    rest = coarse.x0
+    while len(x) < nf:
+        n = len(x)
+        n_next = 4 * (n - 2) + 2
+        _, ab = cKDTree(rest).query(fine.x0[n:n_next], k=2)
+        x = np.vstack([x, 0.5 * (x[ab[:, 0]] + x[ab[:, 1]])])
+        rest = fine.x0[:n_next]
+    return x

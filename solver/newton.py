@@ -123,6 +123,10 @@ class NewtonSolver:
                                       self.settings.backend)
         self._set_hold((C, C.T @ x.ravel()))
 
+    def restore_hold(self, hold):
+        """Reinstate a constraint set saved from ``self.hold`` (None: no hold)."""
+        self._set_hold(hold)
+
     def release_dimple(self):
         self._set_hold(None, keep_predictor=self.hold is None)
 

@@ -28,6 +28,10 @@ def register(subparsers):
     p.add_argument("--seed", type=int, default=0, help="seed of the symmetry-breaking perturbation")
     p.add_argument("--mesh-at", type=float, nargs="*", default=None, metavar="DV",
                    help="DeltaV/V values at which to export meshes (default 0.05 0.1 0.2 ... 0.8)")
+    p.add_argument("--fold-probes", type=float, nargs="*", default=(), metavar="DV",
+                   help="DeltaV/V values at which, once polygonal, caps with W+1..W+3 folds are relaxed at "
+                        "the same volume and the lowest-energy state is continued (fold-branch selection; "
+                        "default: none, strict quasi-static continuation). E.g. 0.3 0.4 0.5 0.6 0.7")
     p.add_argument("--linear-solver", choices=("auto", "scipy"), default="auto",
                    help="auto: MKL PARDISO when installed (fast, with inertia), else scipy SuperLU")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -44,6 +48,8 @@ def _validate(args):
         raise InputError(f"--dv-max must lie in (0, 1), got {args.dv_max}")
     if not (0.0 < args.step_max <= 0.05):
         raise InputError(f"--step-max must lie in (0, 0.05], got {args.step_max}")
+    if any(not (0.0 < v < 1.0) for v in args.fold_probes):
+        raise InputError(f"--fold-probes values must lie in (0, 1), got {list(args.fold_probes)}")
     if args.vertices is not None and not (12 <= args.vertices <= 200000):
         raise InputError(f"--vertices must lie in [12, 200000], got {args.vertices}")
     out = os.path.abspath(args.out)
@@ -72,7 +78,8 @@ def run(args) -> int:
         res = simulate(args.fvk, args.poisson, vertices=args.vertices, dv_max=args.dv_max, seed=args.seed,
                        out_dir=out, progress=not args.no_progress and sys.stderr.isatty(),
                        mesh_dv=tuple(args.mesh_at) if args.mesh_at is not None else DEFAULT_MESH_DV,
-                       newton=NewtonSettings(backend=args.linear_solver), step_max=args.step_max)
+                       newton=NewtonSettings(backend=args.linear_solver), step_max=args.step_max,
+                       fold_probe_dv=tuple(args.fold_probes))
     except KeyboardInterrupt:
         sys.stderr.write(f"shellinfer: interrupted; the equilibria finished so far are in {out}/trajectory.csv\n")
         return 130

@@ -1,0 +1,64 @@
+"""Fold-branch selection (deflate.probe_folds) on 2,562-vertex shells at dV/V = 0.6.
+
+Measured (probe_folds docstring): at gamma = 6.06e4, nu = 0.5 a W = 6 cap relaxes to a lower
+energy than a W = 4 one, so the probe must switch W4 -> W6; at gamma = 9330, nu = 0.3 W = 4 is
+not the lowest: the W + 1, W + 2 caps relax to a W = 3 state of lower energy (measured 1.5 kappa),
+which the probe then continues; it never continues a state of higher energy.
+"""
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from shellinfer.solver.deflate import DeflationSettings, observe, probe_folds
+from shellinfer.solver.material import Material
+from shellinfer.solver.model import build_model
+from shellinfer.solver.newton import NewtonSolver
+
+AXIS = np.array([0.7, 0.1, -0.7]) / np.linalg.norm([0.7, 0.1, -0.7])
+
+
+def _w_state(fvk, nu, W, dv=0.6):
+    model = build_model(Material(fvk, nu), 2562)
+    g = model.geometry
+    v_t = model.volume0 * (1 - dv)
+    h = brentq(lambda h: 2 * np.pi * h**2 * (3 - h) / 3 - dv * model.volume0, 0, 1)
+    e1 = np.cross(AXIS, [1.0, 0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(AXIS, e1)
+    theta = np.arccos(1 - h) * (1 + 0.06 * np.cos(W * np.arctan2(g.x0 @ e2, g.x0 @ e1)))
+    over = np.clip(g.x0 @ AXIS - np.cos(theta), 0, None)
+    x = model.project_volume(g.x0 - 2 * over[:, None] * AXIS[None, :], v_t)
+    solver = NewtonSolver(model)
+    solver.hold_dimple(x, AXIS)
+    eq = solver.solve(x, v_t, np.random.default_rng(0), max_iter=200)
+    assert eq.converged and eq.stable
+    ob = observe(model, eq.x)
+    assert ob.state == "polygonal" and ob.folds == W
+    return model, solver, eq, ob, v_t
+
+
+def test_probe_switches_to_the_lower_energy_fold_branch():
+    model, solver, eq, ob, v_t = _w_state(60600, 0.5, 4)
+    e4 = model.energy(eq.x)
+    new, note = probe_folds(model, solver, eq, ob, v_t, DeflationSettings(fold_probe_offsets=(2,)),
+                            np.random.default_rng(1))
+    assert note.startswith("W4 -> W6")
+    assert new.converged and new.stable
+    assert model.energy(new.x) < e4 - 0.5  # measured 1.6 kappa lower
+    assert observe(model, new.x).folds == 6
+    assert abs(model.volume(new.x) - v_t) < 1e-9 * model.volume0
+
+
+@pytest.mark.slow
+def test_probe_never_raises_the_energy():
+    """gamma = 9330, nu = 0.3: the W + 1, W + 2 caps relax (measured) to a W = 3 state 1.5 kappa
+    below this W = 4 one; whatever is continued is converged, stable, at volume, and not higher."""
+    model, solver, eq, ob, v_t = _w_state(9330, 0.3, 4)
+    e4 = model.energy(eq.x)
+    new, note = probe_folds(model, solver, eq, ob, v_t, DeflationSettings(fold_probe_offsets=(1, 2)),
+                            np.random.default_rng(1))
+    assert new.converged and new.stable
+    assert model.energy(new.x) <= e4 * (1 + 1e-9)
+    assert abs(model.volume(new.x) - v_t) < 1e-9 * model.volume0
+    assert (note == "") == (model.energy(new.x) == pytest.approx(e4, rel=1e-6))
