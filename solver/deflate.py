@@ -222,8 +222,12 @@ def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float
     Measured (2,562 vertices, dV/V 0.6, caps of W folds relaxed at fixed volume): at gamma = 9330,
     nu = 0.3 the minima found have W = 3-5 within ~2 kappa of each other (E ~ 111 kappa; W = 5, 6
     starts fall back to W = 4, one W = 4 state probed +1/+2 reached a W = 3 state 1.5 kappa lower);
-    at gamma = 6.06e4, nu = 0.5 W = 6 is lowest (138.9 kappa; W = 4: 140.5, W = 8: 146.4), while
-    the 10,242-vertex continuation keeps W = 4-5 from the nucleation at dV/V ~0.05. The paper's W grows
+    at gamma = 6.06e4, nu = 0.5 W = 6 is lowest (138.9 kappa; W = 4: 140.5, W = 8: 146.4). But that
+    mesh under-resolves gamma = 6.06e4 (edge 0.68 sqrt(dR)): on 10,242 vertices (edge 0.34) the
+    W = 4 state (E 156.92) beat both probes, whose W = 6 and W = 8 coarse caps relaxed to W = 4
+    (159.68) and to an axisymmetric bowl (165.43). So on resolved meshes the low W of the
+    continuation is (so far) also the lowest-energy W found; the probes are an option, off by
+    default, to test that at other (fvk, nu, dV/V), not a fix (docs/solver.md). The paper's W grows
     with deflation ("first does W decrease ... then it increases again"), so its shells do
     renumber. Candidates: Pogorelov caps of the same volume (mirror plane h from
     2 pi h^2 (3 - h) / 3 = DeltaV), axis = the observed dimple axis, opening angle modulated as

@@ -1,7 +1,8 @@
 """Fold-branch selection (deflate.probe_folds) on 2,562-vertex shells at dV/V = 0.6.
 
-Measured (probe_folds docstring): at gamma = 6.06e4, nu = 0.5 a W = 6 cap relaxes to a lower
-energy than a W = 4 one, so the probe must switch W4 -> W6; at gamma = 9330, nu = 0.3 W = 4 is
+Mechanism tests (2,562 vertices under-resolve gamma = 6.06e4, edge 0.68 sqrt(dR); the physics
+verdict needs 10,242 vertices, see probe_folds). Measured: at gamma = 6.06e4, nu = 0.5 a W = 6 cap
+relaxes to a lower energy than a W = 4 one on this mesh, so the probe must switch W4 -> W6; at gamma = 9330, nu = 0.3 W = 4 is
 not the lowest: the W + 1, W + 2 caps relax to a W = 3 state of lower energy (measured 1.5 kappa),
 which the probe then continues; it never continues a state of higher energy.
 """

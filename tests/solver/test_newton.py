@@ -62,6 +62,7 @@ def test_vertices_are_rounded_to_an_icosphere():
     (["--fvk", "0", "--poisson", "0.3"], "--fvk must be a positive"),
     (["--fvk", "100", "--poisson", "-1"], "--poisson must lie in (-1, 1)"),
     (["--fvk", "100", "--poisson", "0.3", "--dv-max", "1.2"], "--dv-max must lie in (0, 1)"),
+    (["--fvk", "100", "--poisson", "0.3", "--fold-probes", "0.4", "1.5"], "--fold-probes values must lie in (0, 1)"),
 ])
 def test_cli_bad_arguments_one_line(tmp_path, args, msg):
     p = subprocess.run([sys.executable, "-m", "shellinfer.cli", "simulate", *args, "--out", str(tmp_path)],
