@@ -2,7 +2,7 @@
 
 Total energy E(x) = E_stretch(x) + E_bend(x) (both relative to the rest icosphere; SPEC 2)
 and the enclosed volume V(x). Values, gradients (3N,) and sparse Hessians over the fixed
-pattern of ReferenceGeometry, assembled with one bincount per call.
+pattern of ReferenceGeometry, assembled with one scatter-add per call.
 """
 
 from __future__ import annotations
@@ -17,6 +17,19 @@ from .energy import bending, stretching, volume
 from .energy.quadform import rest_metric, trace_vectors
 from .material import Material
 from .mesh import ReferenceGeometry, build_reference
+
+try:  # compiled scatter-add: half of np.bincount's time over the 6.6M local entries (10,242 vertices)
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def _scatter_add(index, weights, n):
+        out = np.zeros(n)
+        for k in range(index.shape[0]):
+            out[index[k]] += weights[k]
+        return out
+except ImportError:  # pragma: no cover - numba missing
+    def _scatter_add(index, weights, n):
+        return np.bincount(index, weights=weights, minlength=n)
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,7 +89,7 @@ class ShellModel:
 
     def _scatter_mat(self, local18: np.ndarray) -> sp.csc_matrix:
         g = self.geometry
-        data = np.bincount(g.hess_scatter, weights=local18.ravel(), minlength=len(g.hess_indices))
+        data = _scatter_add(g.hess_scatter, np.ascontiguousarray(local18).reshape(-1), len(g.hess_indices))
         return sp.csc_matrix((data, g.hess_indices, g.hess_indptr), shape=(g.n_dof, g.n_dof))
 
     def derivatives(self, x: np.ndarray, *, hessian: bool = True):
@@ -99,7 +112,7 @@ class ShellModel:
         H[:, :9, :9] += hs
         HE = self._scatter_mat(H)
         # The volume Hessian lives on the face's own 9 DOFs: scatter only that block.
-        data = np.bincount(self._face_scatter, weights=hv.ravel(), minlength=len(g.hess_indices))
+        data = _scatter_add(self._face_scatter, np.ascontiguousarray(hv).reshape(-1), len(g.hess_indices))
         HV = sp.csc_matrix((data, g.hess_indices, g.hess_indptr), shape=(g.n_dof, g.n_dof))
         return e_s + e_b, gE, V, gV, HE, HV
 
