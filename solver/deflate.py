@@ -47,6 +47,12 @@ class DeflationSettings:
     fold_probe_amplitude: float = 0.06   # opening-angle modulation of the candidate caps
     fold_probe_max_iter: int = 150
     fold_probe_coarse_vertices: int = 2562  # candidates relaxed there first, then carried over
+    # Hold release: when a held equilibrium's hold reaction exceeds this fraction of |DeltaP|, it is
+    # re-solved without the hold (at most hold_release_max_iter iterations) and, if that converges
+    # to a stable state, the hold is re-anchored there. None: never (the hold stays as set at the
+    # first buckling).
+    hold_release: float | None = None
+    hold_release_max_iter: int = 80
     newton: NewtonSettings = field(default_factory=NewtonSettings)
 
 
@@ -80,7 +86,7 @@ class EquilibriumRecord:
     pin_reaction: float
     converged: bool
     wall_seconds: float
-    fold_probe: str = ""           # "W4 -> W6 (dE -2.31)" when branch selection switched here
+    event: str = ""                # protocol action here: "fold probe W4 -> W6 (dE -2.31)", "hold released ..."
 
 
 def observe(model: ShellModel, x: np.ndarray):
@@ -132,7 +138,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             depth_over_r=ob.depth_over_r, stable=eq.stable, newton_iterations=eq.iterations,
             escapes=eq.escapes, residual=eq.residual, hold_force=eq.hold_force,
             pin_reaction=eq.pin_reaction, converged=eq.converged,
-            wall_seconds=time.perf_counter() - t_start, fold_probe=probe_note)
+            wall_seconds=time.perf_counter() - t_start, event=probe_note)
         records.append(rec)
         if on_equilibrium is not None:
             on_equilibrium(rec, eq.x)
@@ -190,6 +196,9 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
                      "halving the step to %.2e", dv_new, eq.residual, eq.iterations, eq.escapes, step)
             continue
         probe_note = ""
+        if (settings.hold_release is not None and solver.hold is not None and not spherical
+                and eq.hold_force > settings.hold_release * abs(eq.lam) / mat.landau_pressure):
+            eq, probe_note = release_hold(model, solver, eq, v_t, settings, rng)
         if pending_probes and dv_new >= pending_probes[0] - 1e-12 and not spherical:
             ob = observe(model, eq.x)
             if ob.state == "polygonal":
@@ -211,6 +220,28 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         elif eq.iterations <= 15:
             step = min(settings.step_max, 1.5 * step)
     return records, stop, solver
+
+
+def release_hold(model: ShellModel, solver: NewtonSolver, eq, v_target: float,
+                 settings: DeflationSettings, rng: np.random.Generator):
+    """Re-solve a held equilibrium without the dimple hold; re-anchor the hold at the free state.
+
+    The hold (newton.py) fixes the dimple's position in the material frame at its value at the
+    first buckling. Its reaction should be a lattice force, ~1e-3 DeltaP_Landau; measured on deep
+    states it grows to 20-30 % of the pressure (docs/solver.md), i.e. the held state is not a free
+    equilibrium. Returns (equilibrium, event note); the held one when the free solve fails."""
+    held = solver.hold
+    force = eq.hold_force * model.material.landau_pressure / max(abs(eq.lam), 1e-300)
+    solver.release_dimple()
+    free = solver.solve(eq.x, v_target, rng, max_iter=settings.hold_release_max_iter)
+    if free.converged and free.stable is not False:
+        solver.hold_dimple(free.x, np.asarray(observe(model, free.x).axis))
+        moved = float(np.linalg.norm(free.x - eq.x, axis=1).max() / model.geometry.mean_edge_length)
+        log.info("hold released at dV/V %.4f (reaction %.1f %% of |P|): free in %d iterations, max move %.2f edges",
+                 1 - v_target / model.volume0, 100 * force, free.iterations, moved)
+        return free, f"hold released ({100 * force:.0f} % of |P|; moved {moved:.2f} edges)"
+    solver.restore_hold(held)
+    return eq, f"hold kept ({100 * force:.0f} % of |P|; free solve failed)"
 
 
 def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float,

@@ -82,7 +82,7 @@ def versions() -> dict:
 def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max: float = 0.8, seed: int = 0,
              out_dir=None, progress: bool = False, mesh_dv=DEFAULT_MESH_DV,
              newton: NewtonSettings | None = None, step_max: float = 0.02,
-             fold_probe_dv: tuple = ()) -> SimulationResult:
+             fold_probe_dv: tuple = (), hold_release: float | None = None) -> SimulationResult:
     """Deflate a shell of Foppl-von Karman number ``fvk`` and Poisson ratio ``poisson``
     from DeltaV/V = 0 to ``dv_max``; see deflate.py for the protocol."""
     import pandas as pd
@@ -96,7 +96,7 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     t0 = time.perf_counter()
     model = build_model(material, vertices)
     settings = DeflationSettings(dv_max=dv_max, seed=seed, step_max=step_max, newton=newton or NewtonSettings(),
-                                 fold_probe_dv=tuple(fold_probe_dv))
+                                 fold_probe_dv=tuple(fold_probe_dv), hold_release=hold_release)
     out = Path(out_dir) if out_dir is not None else None
     rows = []
     bar = None

@@ -32,6 +32,9 @@ def register(subparsers):
                    help="DeltaV/V values at which, once polygonal, caps with W+1..W+3 folds are relaxed at "
                         "the same volume and the lowest-energy state is continued (fold-branch selection; "
                         "default: none, strict quasi-static continuation). E.g. 0.3 0.4 0.5 0.6 0.7")
+    p.add_argument("--hold-release", type=float, default=None, metavar="F",
+                   help="re-solve without the dimple hold (and re-anchor it) whenever its reaction exceeds F "
+                        "times |DeltaP| (e.g. 0.05; default: never)")
     p.add_argument("--linear-solver", choices=("auto", "scipy"), default="auto",
                    help="auto: MKL PARDISO when installed (fast, with inertia), else scipy SuperLU")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -48,6 +51,8 @@ def _validate(args):
         raise InputError(f"--dv-max must lie in (0, 1), got {args.dv_max}")
     if not (0.0 < args.step_max <= 0.05):
         raise InputError(f"--step-max must lie in (0, 0.05], got {args.step_max}")
+    if args.hold_release is not None and not args.hold_release > 0:
+        raise InputError(f"--hold-release must be positive, got {args.hold_release}")
     if any(not (0.0 < v < 1.0) for v in args.fold_probes):
         raise InputError(f"--fold-probes values must lie in (0, 1), got {list(args.fold_probes)}")
     if args.vertices is not None and not (12 <= args.vertices <= 200000):
@@ -79,7 +84,7 @@ def run(args) -> int:
                        out_dir=out, progress=not args.no_progress and sys.stderr.isatty(),
                        mesh_dv=tuple(args.mesh_at) if args.mesh_at is not None else DEFAULT_MESH_DV,
                        newton=NewtonSettings(backend=args.linear_solver), step_max=args.step_max,
-                       fold_probe_dv=tuple(args.fold_probes))
+                       fold_probe_dv=tuple(args.fold_probes), hold_release=args.hold_release)
     except KeyboardInterrupt:
         sys.stderr.write(f"shellinfer: interrupted; the equilibria finished so far are in {out}/trajectory.csv\n")
         return 130

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from shellinfer.solver.deflate import DeflationSettings, observe, probe_folds
+from shellinfer.solver.deflate import DeflationSettings, observe, probe_folds, release_hold
 from shellinfer.solver.material import Material
 from shellinfer.solver.model import build_model
 from shellinfer.solver.newton import NewtonSolver
@@ -63,3 +63,17 @@ def test_probe_never_raises_the_energy():
     assert model.energy(new.x) <= e4 * (1 + 1e-9)
     assert abs(model.volume(new.x) - v_t) < 1e-9 * model.volume0
     assert (note == "") == (model.energy(new.x) == pytest.approx(e4, rel=1e-6))
+
+
+def test_hold_release_gives_a_free_equilibrium_of_lower_energy():
+    """This procedural W = 4 state is held at the cap's own dimple position: the hold's reaction is
+    measured at several % of DeltaP_Landau (tens of % of the pressure). Released, the free state
+    is an equilibrium without the hold, of lower (or equal) energy at the same volume."""
+    model, solver, eq, ob, v_t = _w_state(60600, 0.5, 4)
+    assert eq.hold_force > 0.01
+    new, note = release_hold(model, solver, eq, v_t, DeflationSettings(), np.random.default_rng(2))
+    assert note.startswith("hold released"), note
+    assert new.converged and new.stable and new.hold_force == 0.0
+    assert model.energy(new.x) <= model.energy(eq.x) * (1 + 1e-9)
+    assert abs(model.volume(new.x) - v_t) < 1e-9 * model.volume0
+    assert solver.hold is not None  # re-anchored for the next steps
