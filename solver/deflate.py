@@ -52,7 +52,7 @@ class DeflationSettings:
     # to a stable state, the hold is re-anchored there. None: never (the hold stays as set at the
     # first buckling).
     hold_release: float | None = None
-    hold_release_max_iter: int = 80
+    hold_release_max_iter: int = 150  # a deep release at fvk 14930 needed 119
     newton: NewtonSettings = field(default_factory=NewtonSettings)
 
 
