@@ -86,7 +86,7 @@ class EquilibriumRecord:
     pin_reaction: float
     converged: bool
     wall_seconds: float
-    event: str = ""                # protocol action here: "fold probe W4 -> W6 (dE -2.31)", "hold released ..."
+    event: str = ""                # protocol action here: "W4 -> W6 (dE -2.31)" (fold probe), "hold released ..."
 
 
 def observe(model: ShellModel, x: np.ndarray):
@@ -95,17 +95,29 @@ def observe(model: ShellModel, x: np.ndarray):
     return observe_shape(x, g.faces, g.edges, d_over_r=model.material.d_over_r, face_curvature=c, x_rest=g.x0)
 
 
-def mirror_buckled(model: ShellModel, v_target: float, axis: np.ndarray) -> np.ndarray:
-    """Rest sphere with the cap beyond the plane x.a = 1 - h mirrored through it (Pogorelov):
-    the mirrored cap removes 2 pi h^2 (3 - h) / 3 of volume, h chosen to reach v_target."""
+def pogorelov_cap(x0: np.ndarray, axis: np.ndarray, deficit: float, lobes: int = 0,
+                  amplitude: float = 0.0, spin: float = 0.0) -> np.ndarray:
+    """Unit rest sphere with the cap beyond the plane x.a = 1 - h mirrored through it (Pogorelov):
+    the mirrored cap removes 2 pi h^2 (3 - h) / 3 of volume, h chosen to remove ``deficit``. With
+    ``lobes`` = m > 0 the cap's opening angle is modulated, theta0 (1 + amplitude cos(m (phi - spin))),
+    cos(theta0) = 1 - h: a depression with m folds (the volume is then only approximate)."""
     from scipy.optimize import brentq
 
-    x0 = model.geometry.x0
-    deficit = model.volume0 - v_target
     h = brentq(lambda h: 2 * np.pi * h**2 * (3 - h) / 3 - deficit, 0.0, 1.0)
     z = x0 @ axis
-    over = np.clip(z - (1.0 - h), 0.0, None)
+    if lobes:
+        _, e1, e2 = axis_frame(axis)
+        theta0 = float(np.arccos(1.0 - h))
+        plane = np.cos(theta0 * (1.0 + amplitude * np.cos(lobes * (np.arctan2(x0 @ e2, x0 @ e1) - spin))))
+    else:
+        plane = 1.0 - h
+    over = np.clip(z - plane, 0.0, None)
     return x0 - 2.0 * over[:, None] * axis[None, :]
+
+
+def mirror_buckled(model: ShellModel, v_target: float, axis: np.ndarray) -> np.ndarray:
+    """Pogorelov's mirror-buckled rest sphere of volume ``v_target`` (``pogorelov_cap``)."""
+    return pogorelov_cap(model.geometry.x0, axis, model.volume0 - v_target)
 
 
 def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings(), *,
@@ -126,7 +138,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
     xs = [eq.x]
     dvs = [0.0]
 
-    def record(step, dv, eq, probe_note=""):
+    def record(step, dv, eq, event=""):
         et = model.energy_terms(eq.x)
         ob = observe(model, eq.x)
         rec = EquilibriumRecord(
@@ -138,7 +150,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             depth_over_r=ob.depth_over_r, stable=eq.stable, newton_iterations=eq.iterations,
             escapes=eq.escapes, residual=eq.residual, hold_force=eq.hold_force,
             pin_reaction=eq.pin_reaction, converged=eq.converged,
-            wall_seconds=time.perf_counter() - t_start, event=probe_note)
+            wall_seconds=time.perf_counter() - t_start, event=event)
         records.append(rec)
         if on_equilibrium is not None:
             on_equilibrium(rec, eq.x)
@@ -195,19 +207,19 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             log.info("no convergence at dV/V = %.4f (residual %.2e after %d iterations, %d escapes): "
                      "halving the step to %.2e", dv_new, eq.residual, eq.iterations, eq.escapes, step)
             continue
-        probe_note = ""
+        event = ""
         if (settings.hold_release is not None and solver.hold is not None and not spherical
                 and eq.hold_force > settings.hold_release * abs(eq.lam) / mat.landau_pressure):
-            eq, probe_note = release_hold(model, solver, eq, v_t, settings, rng)
+            eq, event = release_hold(model, solver, eq, v_t, settings, rng)
         if pending_probes and dv_new >= pending_probes[0] - 1e-12 and not spherical:
             ob = observe(model, eq.x)
             if ob.state == "polygonal":
                 while pending_probes and dv_new >= pending_probes[0] - 1e-12:
                     pending_probes.pop(0)
-                eq, probe_note = probe_folds(model, solver, eq, ob, v_t, settings, rng)
+                eq, event = probe_folds(model, solver, eq, ob, v_t, settings, rng)
         k += 1
         prev = records[-1]
-        rec = record(k, dv_new, eq, probe_note)
+        rec = record(k, dv_new, eq, event)
         xs = [xs[-1], eq.x]
         dvs = [dvs[-1], dv_new]
         # Abrupt: leaving the sphere or a pressure drop (axisymmetric <-> polygonal is gradual).
@@ -267,8 +279,6 @@ def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float
     single-dimple polygonal state of lower total energy (Koiter + stretching at the same
     volume); otherwise the current state is kept (and re-solved, one iteration, so that the
     tangent predictor and the hold refer to it again)."""
-    from scipy.optimize import brentq
-
     from .model import build_model
     from .mesh import prolong
 
@@ -281,25 +291,17 @@ def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float
     if settings.fold_probe_coarse_vertices and settings.fold_probe_coarse_vertices < len(g.x0):
         coarse = build_model(model.material, settings.fold_probe_coarse_vertices)
         coarse_solver = NewtonSolver(coarse, solver.settings)
-    start = coarse if coarse is not None else model
-    gs = start.geometry
-    _, e1, e2 = axis_frame(axis)
+    x0_start = (coarse if coarse is not None else model).geometry.x0
     deficit = model.volume0 - v_target
-    h = brentq(lambda h: 2 * np.pi * h**2 * (3 - h) / 3 - deficit, 0.0, 2.0)
-    theta0 = float(np.arccos(np.clip(1.0 - h, -1.0, 1.0)))
-    z = gs.x0 @ axis
-    phi = np.arctan2(gs.x0 @ e2, gs.x0 @ e1)
     spin = float(rng.uniform(0.0, 2 * np.pi))
     e_cur = model.energy(eq.x)
-    best, best_e, best_w = None, e_cur, ob.folds
+    best, best_e, best_ob = None, e_cur, ob
     hold = solver.hold
     for off in settings.fold_probe_offsets:
         m = ob.folds + int(off)
         if m < 3:
             continue
-        theta = theta0 * (1.0 + settings.fold_probe_amplitude * np.cos(m * (phi - spin)))
-        over = np.clip(z - np.cos(theta), 0.0, None)
-        x_c = gs.x0 - 2.0 * over[:, None] * axis[None, :]
+        x_c = pogorelov_cap(x0_start, axis, deficit, m, settings.fold_probe_amplitude, spin)
         if coarse is not None:
             vc = coarse.volume0 * v_target / model.volume0
             x_c = coarse.project_volume(x_c, vc)
@@ -321,14 +323,14 @@ def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float
         log.info("fold probe at dV/V %.3f: W%d (E %.4f) vs candidate %s W%d (E %.4f), %d iterations",
                  1 - v_target / model.volume0, ob.folds, e_cur, ob_c.state, ob_c.folds, e_c, cand.iterations)
         if ob_c.state == "polygonal" and ob_c.n_dimples == 1 and e_c < best_e - 1e-6 * abs(best_e):
-            best, best_e, best_w = cand, e_c, ob_c.folds
+            best, best_e, best_ob = cand, e_c, ob_c
     if best is None:
         solver.restore_hold(hold)
         return solver.solve(eq.x, v_target, rng), ""
     if hold is not None:
-        solver.hold_dimple(best.x, np.asarray(observe(model, best.x).axis))
+        solver.hold_dimple(best.x, np.asarray(best_ob.axis))
     again = solver.solve(best.x, v_target, rng)
-    return (again if again.converged else best), f"W{ob.folds} -> W{best_w} (dE {best_e - e_cur:.3g})"
+    return (again if again.converged else best), f"W{ob.folds} -> W{best_ob.folds} (dE {best_e - e_cur:.3g})"
 
 
 def on_spherical_branch(records) -> bool:

@@ -77,28 +77,27 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
     by the least displaced 40 %); tangential sliding of the material changes the test only at
     second order."""
     n = len(x)
-    c = x.mean(0)
-    r = np.linalg.norm(x - c, axis=1)
     if x_rest is not None:
         n0 = x_rest - x_rest.mean(0)
         n0 /= np.linalg.norm(n0, axis=1, keepdims=True)
         moved = np.linalg.norm(x - x_rest, axis=1)
         outer = moved <= np.quantile(moved, 0.4)
-        for _ in range(4):
-            c, R = _fit_sphere(x[outer])
-            r = np.linalg.norm(x - c, axis=1)
-            inward = np.einsum("ij,ij->i", x - c - R * n0, n0)
-            scale = 1.4826 * np.median(np.abs(inward[outer])) + 1e-12
-            outer = np.abs(inward) < max(4 * scale, 1e-4)
-        resid = inward
+        rounds = 4
+
+        def residual(c, R):  # inward motion along the rest normal, relative to the outer sphere
+            return np.einsum("ij,ij->i", x - c - R * n0, n0)
     else:
+        r = np.linalg.norm(x - x.mean(0), axis=1)
         outer = r >= np.quantile(r, 0.6)
-        for _ in range(3):
-            c, R = _fit_sphere(x[outer])
-            r = np.linalg.norm(x - c, axis=1)
-            resid = r - R
-            scale = 1.4826 * np.median(np.abs(resid[outer])) + 1e-12
-            outer = np.abs(resid) < max(4 * scale, 1e-4)
+        rounds = 3
+
+        def residual(c, R):  # distance from the outer sphere
+            return np.linalg.norm(x - c, axis=1) - R
+    for _ in range(rounds):
+        c, R = _fit_sphere(x[outer])
+        resid = residual(c, R)
+        scale = 1.4826 * np.median(np.abs(resid[outer])) + 1e-12
+        outer = np.abs(resid) < max(4 * scale, 1e-4)
     delta = max(0.02, 8.0 * scale, 2.0 * d_over_r)
     dimple = resid < -delta
     none = ShapeObservation("spherical", 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), R)

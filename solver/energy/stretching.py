@@ -69,9 +69,13 @@ try:  # compiled per-face kernel (measured 54 ms -> ~6 ms at 10,242 vertices)
         E = 0.0
         for f in range(F):
             i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+            a11 = a22 = a12 = 0.0
             for c in range(3):
                 e1 = x[i1, c] - x[i0, c]
                 e2 = x[i2, c] - x[i0, c]
+                a11 += e1 * e1
+                a22 += e2 * e2
+                a12 += e1 * e2
                 J[0, c] = -2.0 * e1
                 J[0, 3 + c] = 2.0 * e1
                 J[0, 6 + c] = 0.0
@@ -81,13 +85,6 @@ try:  # compiled per-face kernel (measured 54 ms -> ~6 ms at 10,242 vertices)
                 J[2, c] = -(e1 + e2)
                 J[2, 3 + c] = e2
                 J[2, 6 + c] = e1
-            a11 = a22 = a12 = 0.0
-            for c in range(3):
-                e1 = x[i1, c] - x[i0, c]
-                e2 = x[i2, c] - x[i0, c]
-                a11 += e1 * e1
-                a22 += e2 * e2
-                a12 += e1 * e2
             d[0] = a11 - alpha0[f, 0]
             d[1] = a22 - alpha0[f, 1]
             d[2] = a12 - alpha0[f, 2]

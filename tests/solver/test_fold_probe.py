@@ -9,9 +9,7 @@ which the probe then continues; it never continues a state of higher energy.
 
 import numpy as np
 import pytest
-from scipy.optimize import brentq
-
-from shellinfer.solver.deflate import DeflationSettings, observe, probe_folds, release_hold
+from shellinfer.solver.deflate import DeflationSettings, observe, pogorelov_cap, probe_folds, release_hold
 from shellinfer.solver.material import Material
 from shellinfer.solver.model import build_model
 from shellinfer.solver.newton import NewtonSolver
@@ -21,15 +19,8 @@ AXIS = np.array([0.7, 0.1, -0.7]) / np.linalg.norm([0.7, 0.1, -0.7])
 
 def _w_state(fvk, nu, W, dv=0.6):
     model = build_model(Material(fvk, nu), 2562)
-    g = model.geometry
     v_t = model.volume0 * (1 - dv)
-    h = brentq(lambda h: 2 * np.pi * h**2 * (3 - h) / 3 - dv * model.volume0, 0, 1)
-    e1 = np.cross(AXIS, [1.0, 0, 0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(AXIS, e1)
-    theta = np.arccos(1 - h) * (1 + 0.06 * np.cos(W * np.arctan2(g.x0 @ e2, g.x0 @ e1)))
-    over = np.clip(g.x0 @ AXIS - np.cos(theta), 0, None)
-    x = model.project_volume(g.x0 - 2 * over[:, None] * AXIS[None, :], v_t)
+    x = model.project_volume(pogorelov_cap(model.geometry.x0, AXIS, dv * model.volume0, W, 0.06), v_t)
     solver = NewtonSolver(model)
     solver.hold_dimple(x, AXIS)
     eq = solver.solve(x, v_t, np.random.default_rng(0), max_iter=200)
