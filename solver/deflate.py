@@ -53,6 +53,11 @@ class DeflationSettings:
     # first buckling).
     hold_release: float | None = None
     hold_release_max_iter: int = 150  # a deep release at fvk 14930 needed 119
+    # Buckling start (buckled_start): iterations allowed from Pogorelov's shape at the buckling
+    # volume before the volume homotopy, and the homotopy's starting fractions of that deficit.
+    buckle_start_max_iter: int = 80
+    buckle_homotopy_fractions: tuple = (0.67, 0.8, 0.5)
+    buckle_homotopy_max_iter: int = 80   # per solve along the homotopy
     newton: NewtonSettings = field(default_factory=NewtonSettings)
 
 
@@ -96,11 +101,15 @@ def observe(model: ShellModel, x: np.ndarray):
 
 
 def pogorelov_cap(x0: np.ndarray, axis: np.ndarray, deficit: float, lobes: int = 0,
-                  amplitude: float = 0.0, spin: float = 0.0) -> np.ndarray:
+                  amplitude: float = 0.0, spin: float = 0.0, rim_width: float = 0.0) -> np.ndarray:
     """Unit rest sphere with the cap beyond the plane x.a = 1 - h mirrored through it (Pogorelov):
     the mirrored cap removes 2 pi h^2 (3 - h) / 3 of volume, h chosen to remove ``deficit``. With
     ``lobes`` = m > 0 the cap's opening angle is modulated, theta0 (1 + amplitude cos(m (phi - spin))),
-    cos(theta0) = 1 - h: a depression with m folds (the volume is then only approximate)."""
+    cos(theta0) = 1 - h: a depression with m folds (the volume is then only approximate).
+
+    ``rim_width`` w > 0 rounds the mirror's crease: the inward displacement 2 max(z - p, 0) becomes
+    2 w log(1 + exp((z - p) / w)) (a softplus, the same far from the rim), so that the start's rim
+    has a curvature radius ~w instead of one mesh edge (volume then approximate too)."""
     from scipy.optimize import brentq
 
     h = brentq(lambda h: 2 * np.pi * h**2 * (3 - h) / 3 - deficit, 0.0, 1.0)
@@ -111,13 +120,26 @@ def pogorelov_cap(x0: np.ndarray, axis: np.ndarray, deficit: float, lobes: int =
         plane = np.cos(theta0 * (1.0 + amplitude * np.cos(lobes * (np.arctan2(x0 @ e2, x0 @ e1) - spin))))
     else:
         plane = 1.0 - h
-    over = np.clip(z - plane, 0.0, None)
+    if rim_width > 0:
+        over = rim_width * np.logaddexp(0.0, (z - plane) / rim_width)
+    else:
+        over = np.clip(z - plane, 0.0, None)
     return x0 - 2.0 * over[:, None] * axis[None, :]
 
 
 def mirror_buckled(model: ShellModel, v_target: float, axis: np.ndarray) -> np.ndarray:
-    """Pogorelov's mirror-buckled rest sphere of volume ``v_target`` (``pogorelov_cap``)."""
-    return pogorelov_cap(model.geometry.x0, axis, model.volume0 - v_target)
+    """Pogorelov's mirror-buckled rest sphere of volume ``v_target`` (``pogorelov_cap``), its rim
+    rounded over half the elastic length, w = 0.5 R gamma^(-1/4).
+
+    Why rounded: the sharp crease is one edge wide, so its bending forces grow with refinement.
+    Measured (10,242 vertices, buckling start relaxed at fixed volume, dimple held): gamma 800,
+    nu 0 at dV/V 0.19, sharp: no equilibrium in 80 iterations (residual 66, the mesh tangles; the
+    sweep's run stalled > 15 min there), rounded: 11 iterations; gamma 9330, nu 0.5 at 0.03: 11
+    (sharp) vs 15 (rounded) iterations, the same equilibrium (E 10.4442, P 0.2404 P_L); gamma 1436,
+    nu 0: 15 vs 13; gamma 4666, nu -0.8 at 0.15: 16 vs 23. Both fail at gamma 800, nu -0.5 and -0.8
+    (dV/V 0.30 and 0.36, docs/solver.md)."""
+    ell = model.material.fvk ** -0.25
+    return pogorelov_cap(model.geometry.x0, axis, model.volume0 - v_target, rim_width=0.5 * ell)
 
 
 def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings(), *,
@@ -174,6 +196,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         x_last = xs[-1]
         v_t = V0 * (1.0 - dv_new)
         spherical = on_spherical_branch(records)
+        event_b = ""
         if spherical:
             solver.release_dimple()
         # Predictor: the branch tangent from the last equilibrium's factorisation (newton.py);
@@ -192,12 +215,11 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             # The spherical branch is lost (unstable or gone): start from Pogorelov's
             # mirror-buckled shape of the same volume, an isometry of the rest sphere except
             # on its rim, with its axis drawn from the seeded generator.
-            x_b = model.project_volume(mirror_buckled(model, v_t, buckle_axis), v_t)
-            if settings.hold_dimple:
-                solver.hold_dimple(x_b, buckle_axis)
-            eq_b = solver.solve(x_b, v_t, rng)
-            if eq_b.converged:
+            eq_b, event_b = buckled_start(model, solver, v_t, buckle_axis, settings, rng)
+            if eq_b is not None:
                 eq = eq_b
+                if event_b:
+                    log.info("buckling start at dV/V %.4f: %s", dv_new, event_b)
         if not eq.converged:
             if step / 2 < settings.step_min:
                 stop = f"no equilibrium found beyond dV/V = {dv_prev:.4f} (step {step:.2e})"
@@ -207,7 +229,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             log.info("no convergence at dV/V = %.4f (residual %.2e after %d iterations, %d escapes): "
                      "halving the step to %.2e", dv_new, eq.residual, eq.iterations, eq.escapes, step)
             continue
-        event = ""
+        event = event_b
         if (settings.hold_release is not None and solver.hold is not None and not spherical
                 and eq.hold_force > settings.hold_release * abs(eq.lam) / mat.landau_pressure):
             eq, event = release_hold(model, solver, eq, v_t, settings, rng)
@@ -232,6 +254,59 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         elif eq.iterations <= 15:
             step = min(settings.step_max, 1.5 * step)
     return records, stop, solver
+
+
+def buckled_start(model: ShellModel, solver: NewtonSolver, v_target: float, axis: np.ndarray,
+                  settings: DeflationSettings, rng: np.random.Generator):
+    """The buckled equilibrium at the volume where the sphere was lost: (equilibrium or None, note).
+
+    First Newton from Pogorelov's mirror-buckled shape of that volume (``mirror_buckled``), the
+    dimple held (when ``hold_dimple``). Thin shells converge there in 10-20 iterations. Thick
+    shells with nu < 0 buckle late (sqrt(3(1-nu)/(1+nu)) d/R: dV/V 0.32 at gamma 800, nu -0.5) into
+    a cap ~60 deg wide whose mirrored start is far from equilibrium: measured on 10,242 vertices
+    (gamma 800, nu -0.5, dV/V 0.30) Newton folds the rim's triangles over (hinge turning angles
+    2.8-3.05 rad by iteration 3, faces shrinking to 1e-3 of their rest area) and never converges.
+    The same start at a smaller deficit does (dV/V 0.20: 11 iterations, P 0.32 P_L), so then:
+    a volume homotopy along the buckled branch, from Pogorelov's shape at a fraction f of the
+    deficit (``buckle_homotopy_fractions``; a start that relaxes back to the sphere, or fails,
+    tries the next f) up to the target in steps of at most a quarter of the gap (halved on
+    failure). The intermediate states are equilibria of the buckled branch, not of the
+    deflation path, and are not recorded."""
+    h_iter = settings.buckle_homotopy_max_iter
+    dv_t = 1.0 - v_target / model.volume0
+
+    def start(v, max_iter):
+        x_b = model.project_volume(mirror_buckled(model, v, axis), v)
+        if settings.hold_dimple:
+            solver.hold_dimple(x_b, axis)
+        else:
+            solver.release_dimple()
+        return solver.solve(x_b, v, rng, max_iter=max_iter)
+
+    eq = start(v_target, settings.buckle_start_max_iter)
+    if eq.converged and eq.stable is not False:
+        return eq, ""
+    for f in settings.buckle_homotopy_fractions:
+        dv = f * dv_t
+        eq = start(model.volume0 * (1.0 - dv), h_iter)
+        if not (eq.converged and eq.stable is not False and observe(model, eq.x).state != "spherical"):
+            log.info("buckling homotopy: no buckled equilibrium from Pogorelov's shape at dV/V %.4f", dv)
+            continue
+        step = (dv_t - dv) / 4.0
+        while dv < dv_t - 1e-12 and step >= 1e-3 * dv_t:
+            dv_next = min(dv_t, dv + step)
+            v = model.volume0 * (1.0 - dv_next)
+            x_p = solver.tangent_predictor(eq.x, v)
+            nxt = solver.solve(solver.project(eq.x if x_p is None else x_p, v), v, rng, max_iter=h_iter)
+            if nxt.converged and nxt.stable is not False:
+                eq, dv = nxt, dv_next
+            else:
+                step /= 2.0
+        if dv >= dv_t - 1e-12:
+            return eq, f"volume homotopy from dV/V {f * dv_t:.4f} (Pogorelov start at the target failed)"
+        log.info("buckling homotopy from dV/V %.4f stalled at %.4f", f * dv_t, dv)
+    solver.release_dimple()
+    return None, ""
 
 
 def release_hold(model: ShellModel, solver: NewtonSolver, eq, v_target: float,
