@@ -117,6 +117,18 @@ def _checks(fits: dict) -> dict:
     return res
 
 
+def _log_ticks(ax):
+    """Labels at 1, 2, 5 per decade, plain numbers, no minor labels (matplotlib's defaults overlap
+    when a log axis spans about one decade)."""
+    from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
+
+    for axis in (ax.xaxis, ax.yaxis):
+        if axis.get_scale() == "log":
+            axis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+            axis.set_major_formatter(FormatStrFormatter("%g"))
+            axis.set_minor_formatter(NullFormatter())
+
+
 def _by_nu(ax, runs, x, y, **kw):
     for nu, grp in runs.groupby("poisson"):
         ax.plot(x(grp), y(grp), "o", label=f"nu = {nu:g}", **kw)
@@ -135,6 +147,8 @@ def draw_figures(runs: pd.DataFrame, out_dir: Path, fits: dict) -> dict:
     dgrid = np.geomspace(max(d.min() / 1.5, 1e-4), d.max() * 1.5, 100) if len(d) else np.geomspace(1e-3, 0.2, 100)
 
     def save(fig, name):
+        for ax in fig.axes:
+            _log_ticks(ax)
         fig.tight_layout()
         fig.savefig(out_dir / name, dpi=120)
         plt.close(fig)
