@@ -7,7 +7,8 @@ Laws (SPEC section 5), with gamma = fvk, d/R = sqrt(12 (1 - nu^2) / gamma):
   reported as the median over runs of measured / theory.
 - first buckling pressure: DeltaP_c / DeltaP_Landau = 2 [3 (1 - nu^2)]^(-1/2) (eq. PressionBuckHutchinson).
 - second buckling volume: (DeltaV/V)_buck2 = A gamma^b, paper A = 8470, b = -1.085
-  (eq. CourbMaitresseBuck2); only runs whose wrinkles appear on an existing axisymmetric bowl.
+  (eq. CourbMaitresseBuck2); only runs with gamma >= 4170 (the paper's range) whose wrinkles
+  appear on an existing axisymmetric bowl.
 - pressure master curve: DeltaP_min/Y3D (1 - nu^2)^x = a (d/R)^c for d/R >= 0.014; paper x = 0.773,
   a = 0.75, c = 2.5. With DeltaP_min/Y3D = (DeltaP_min/DeltaP_Landau) (d/R)^2.
 
@@ -30,7 +31,7 @@ log = logging.getLogger(__name__)
 PAPER = {
     "folds_prefactor": 0.940, "folds_exponent": -0.5,
     "buckle1_ratio": 1.0,
-    "buckle2_prefactor": 8470.0, "buckle2_exponent": -1.085,
+    "buckle2_prefactor": 8470.0, "buckle2_exponent": -1.085, "buckle2_fvk_min": 4170.0,
     "pressure_min_prefactor": 0.75, "pressure_min_exponent": 2.5, "pressure_min_nu_exponent": 0.773,
     "pressure_min_d_over_r_min": 0.014,
 }
@@ -89,9 +90,13 @@ def fit_laws(runs: pd.DataFrame) -> dict:
     ok = np.isfinite(p1)
     out["buckle1_pressure_ratio_median"] = float(np.median(p1[ok])) if ok.any() else None
 
+    # The paper's law holds above gamma_c = 4170 (none below); wrinkles the table finds below it
+    # (deep states, lookup_tables/README.md) are counted, not fitted.
     sel = runs["axisymmetric_before_polygonal"].to_numpy(bool)
-    b2 = np.where(sel, runs["buckle2_dv_over_v"].to_numpy(float), np.nan)
+    b2_all = runs["buckle2_dv_over_v"].to_numpy(float)
+    b2 = np.where(sel & (fvk >= PAPER["buckle2_fvk_min"]), b2_all, np.nan)
     out["buckle2_prefactor"], out["buckle2_exponent"], out["buckle2_runs"] = _loglog_fit(fvk, b2)
+    out["buckle2_runs_below_threshold"] = int((np.isfinite(b2_all) & (fvk < PAPER["buckle2_fvk_min"])).sum())
 
     pmin = runs["pressure_min_over_landau"].to_numpy(float)
     thick = d >= PAPER["pressure_min_d_over_r_min"]
@@ -185,6 +190,8 @@ def draw_figures(runs: pd.DataFrame, out_dir: Path, fits: dict) -> dict:
     _by_nu(ax, sel, lambda g: np.sqrt(12 / g["fvk"]), lambda g: g["buckle2_dv_over_v"])
     gam = np.geomspace(4170, max(5e5, runs["fvk"].max() * 1.5), 100)
     ax.plot(np.sqrt(12 / gam), 8470 * gam**-1.085, "k-", label="paper: 8470 gamma^-1.085")
+    ax.axvline(np.sqrt(12 / PAPER["buckle2_fvk_min"]), color="0.6", ls=":",
+               label="gamma = 4170 (paper: none beyond; not fitted)")
     ax.set(xscale="log", yscale="log", xlabel="sqrt(12 / gamma)", ylabel="(dV/V)_buck2")
     ax.legend(fontsize=7)
     save(fig, "buckle2.png")
@@ -220,7 +227,8 @@ def write_laws(table, out_dir, *, figures: bool = True) -> Path:
         "definitions": {
             "folds_deflated": "mean W over polygonal converged equilibria with 0.53 <= dV/V <= 0.76",
             "buckle1_ratio_median": "median over runs of (dV/V)_buck1 / (sqrt(3(1-nu)/(1+nu)) d/R)",
-            "buckle2": "fit of (dV/V)_buck2 = A gamma^b over runs with an axisymmetric bowl before wrinkles",
+            "buckle2": "fit of (dV/V)_buck2 = A gamma^b over runs with gamma >= 4170 and an axisymmetric bowl "
+                       "before wrinkles (buckle2_runs_below_threshold: runs below 4170 that wrinkle anyway)",
             "pressure_min": "dP_min/Y3D (1-nu^2)^0.773 = a (d/R)^c over runs with d/R >= 0.014",
         },
         "figures": draw_figures(runs, out_dir, fits) if figures and len(runs) else {},

@@ -38,6 +38,20 @@ def test_fits_recover_known_laws():
     assert fits["pressure_min_exponent"] == pytest.approx(2.5, abs=0.05)
 
 
+def test_buckle2_below_the_paper_threshold_is_counted_not_fitted():
+    """Wrinkles below gamma_c = 4170 (the paper has none; the table finds deep W = 4 states there)
+    must not bend the fit of the paper's law, which holds above it."""
+    runs = _synthetic_runs()
+    low = runs.iloc[:5].copy()
+    low["fvk"] = [800.0, 1436.0, 2579.0, 2579.0, 3000.0]
+    low["buckle2_dv_over_v"] = [0.8, 0.8, 0.64, 0.73, 0.7]
+    fits = fit_laws(pd.concat([runs, low], ignore_index=True))
+    ref = fit_laws(runs)
+    assert fits["buckle2_runs_below_threshold"] == 5 and ref["buckle2_runs_below_threshold"] == 0
+    assert fits["buckle2_runs"] == ref["buckle2_runs"]
+    assert fits["buckle2_exponent"] == pytest.approx(ref["buckle2_exponent"], abs=1e-12)
+
+
 def test_fits_fail_soft_without_data():
     runs = _synthetic_runs(3)
     runs["folds_deflated"] = np.nan
