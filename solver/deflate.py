@@ -137,7 +137,8 @@ def mirror_buckled(model: ShellModel, v_target: float, axis: np.ndarray) -> np.n
     sweep's run stalled > 15 min there), rounded: 11 iterations; gamma 9330, nu 0.5 at 0.03: 11
     (sharp) vs 15 (rounded) iterations, the same equilibrium (E 10.4442, P 0.2404 P_L); gamma 1436,
     nu 0: 15 vs 13; gamma 4666, nu -0.8 at 0.15: 16 vs 23. Both fail at gamma 800, nu -0.5 and -0.8
-    (dV/V 0.30 and 0.36, docs/solver.md)."""
+    at dV/V 0.30 and 0.36 (``buckled_start`` then continues; the nu -0.8 run itself buckled
+    earlier, at 0.34, directly in 25 iterations; docs/solver.md)."""
     ell = model.material.fvk ** -0.25
     return pogorelov_cap(model.geometry.x0, axis, model.volume0 - v_target, rim_width=0.5 * ell)
 
