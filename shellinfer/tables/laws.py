@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .grid import FVK_NO_BUCKLE2
 from .store import atomic_write_bytes, jsonable
 
 log = logging.getLogger(__name__)
@@ -31,7 +32,7 @@ log = logging.getLogger(__name__)
 PAPER = {
     "folds_prefactor": 0.940, "folds_exponent": -0.5,
     "buckle1_ratio": 1.0,
-    "buckle2_prefactor": 8470.0, "buckle2_exponent": -1.085, "buckle2_fvk_min": 4170.0,
+    "buckle2_prefactor": 8470.0, "buckle2_exponent": -1.085, "buckle2_fvk_min": FVK_NO_BUCKLE2,
     "pressure_min_prefactor": 0.75, "pressure_min_exponent": 2.5, "pressure_min_nu_exponent": 0.773,
     "pressure_min_d_over_r_min": 0.014,
 }
@@ -188,8 +189,9 @@ def draw_figures(runs: pd.DataFrame, out_dir: Path, fits: dict) -> dict:
     fig, ax = plt.subplots(figsize=(5, 4))
     sel = runs[runs["axisymmetric_before_polygonal"]]
     _by_nu(ax, sel, lambda g: np.sqrt(12 / g["fvk"]), lambda g: g["buckle2_dv_over_v"])
-    gam = np.geomspace(4170, max(5e5, runs["fvk"].max() * 1.5), 100)
-    ax.plot(np.sqrt(12 / gam), 8470 * gam**-1.085, "k-", label="paper: 8470 gamma^-1.085")
+    gam = np.geomspace(PAPER["buckle2_fvk_min"], max(5e5, runs["fvk"].max() * 1.5), 100)
+    ax.plot(np.sqrt(12 / gam), PAPER["buckle2_prefactor"] * gam ** PAPER["buckle2_exponent"], "k-",
+            label="paper: 8470 gamma^-1.085")
     ax.axvline(np.sqrt(12 / PAPER["buckle2_fvk_min"]), color="0.6", ls=":",
                label="gamma = 4170 (paper: none beyond; not fitted)")
     ax.set(xscale="log", yscale="log", xlabel="sqrt(12 / gamma)", ylabel="(dV/V)_buck2")
