@@ -365,7 +365,7 @@ def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float
     # carried over (mesh.prolong), the fine solve starts near its minimum.
     coarse = None
     if settings.fold_probe_coarse_vertices and settings.fold_probe_coarse_vertices < len(g.x0):
-        coarse = build_model(model.material, settings.fold_probe_coarse_vertices)
+        coarse = build_model(model.material, settings.fold_probe_coarse_vertices, model.bending_form)
         coarse_solver = NewtonSolver(coarse, solver.settings)
     x0_start = (coarse if coarse is not None else model).geometry.x0
     deficit = model.volume0 - v_target

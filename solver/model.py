@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .energy import bending, stretching, volume
+from .energy import bending, cotangent, stretching, volume
 from .energy.quadform import rest_metric, trace_vectors
 from .material import Material
 from .mesh import ReferenceGeometry, build_reference
@@ -43,9 +43,20 @@ class ShellModel:
     K_bend: np.ndarray      # (F, 3, 3)
     volume0: float
 
+    bending_form = "koiter"
+
     @property
     def n_dof(self) -> int:
         return self.geometry.n_dof
+
+    # Fixed CSC pattern of every Hessian this model assembles (Newton reuses its analysis).
+    @property
+    def hess_indptr(self) -> np.ndarray:
+        return self.geometry.hess_indptr
+
+    @property
+    def hess_indices(self) -> np.ndarray:
+        return self.geometry.hess_indices
 
     # -- energies ---------------------------------------------------------------
     def energy_terms(self, x: np.ndarray) -> dict:
@@ -123,7 +134,69 @@ class ShellModel:
         return np.ascontiguousarray(self.geometry.hess_scatter.reshape(F, 18, 18)[:, :9, :9]).ravel()
 
 
-def build_model(material: Material, vertices: int) -> ShellModel:
+@dataclass(frozen=True, eq=False)
+class CotangentShellModel(ShellModel):
+    """The same shell with the paper's vertex form of the bending energy minimised instead of
+    the Koiter one (energy/cotangent.py): sum_v a_v [1/2 (c_v - c0*)^2 + gamma_eff], cotangent
+    mean curvature on mixed Voronoi areas. The Koiter energy is still reported (energy_koiter)
+    as a cross-check; its Hessian pattern is the union of the vertex stars."""
+
+    pattern: cotangent.StarPattern = None
+
+    bending_form = "cotangent"
+
+    @property
+    def hess_indptr(self) -> np.ndarray:
+        return self.pattern.indptr
+
+    @property
+    def hess_indices(self) -> np.ndarray:
+        return self.pattern.indices
+
+    def _bend(self, x):
+        m = self.material
+        return cotangent.energy(x, self.geometry.faces, self.geometry.n_vertices,
+                                m.spontaneous_curvature_eff, m.surface_tension_eff)
+
+    def energy(self, x: np.ndarray) -> float:
+        return stretching.energy(x, self.geometry.faces, self.alpha0, self.C_stretch) + self._bend(x)
+
+    def energy_terms(self, x: np.ndarray) -> dict:
+        """As ShellModel.energy_terms, with bend and surface the vertex form's own split."""
+        g, m = self.geometry, self.material
+        e_s = stretching.energy(x, g.faces, self.alpha0, self.C_stretch)
+        a, s, c = cotangent.vertex_terms(x, g.faces, g.n_vertices)
+        e_b = float(0.5 * m.bending_modulus * np.sum(a * (c - m.spontaneous_curvature_eff) ** 2))
+        e_surf = float(m.surface_tension_eff * a.sum())
+        return {"stretch": e_s, "koiter": bending.energy(x, g.stencil, self.s0, self.K_bend),
+                "total": e_s + e_b + e_surf, "bend": e_b, "surface": e_surf, "area": float(a.sum())}
+
+    def derivatives(self, x: np.ndarray, *, hessian: bool = True):
+        g, m, P = self.geometry, self.material, self.pattern
+        e_s, gs, hs = stretching.energy_grad_hess(x, g.faces, self.alpha0, self.C_stretch, hessian=hessian)
+        e_b, gE, hb = cotangent.energy_grad_hess(x, g.faces, P, m.spontaneous_curvature_eff,
+                                                 m.surface_tension_eff, hessian=hessian)
+        V, gv, hv = volume.volume_grad_hess(x, g.faces, hessian=hessian)
+        gE = gE + volume.assemble_gradient(gs, g.faces, g.n_vertices)
+        gV = volume.assemble_gradient(gv, g.faces, g.n_vertices)
+        if not hessian:
+            return e_s + e_b, gE, V, gV, None, None
+        n = g.n_dof
+        hb += _scatter_add(P.face_pos, np.ascontiguousarray(hs).reshape(-1), len(P.indices))
+        HE = sp.csc_matrix((hb, P.indices, P.indptr), shape=(n, n))
+        hvd = _scatter_add(P.face_pos, np.ascontiguousarray(hv).reshape(-1), len(P.indices))
+        HV = sp.csc_matrix((hvd, P.indices, P.indptr), shape=(n, n))
+        return e_s + e_b, gE, V, gV, HE, HV
+
+
+BENDING_FORMS = ("koiter", "cotangent")
+
+
+def build_model(material: Material, vertices: int, bending_form: str = "koiter") -> ShellModel:
+    """The discrete shell on the icosphere nearest ``vertices``; ``bending_form`` 'koiter'
+    (midedge Koiter energy, the default) or 'cotangent' (the paper's vertex form)."""
+    if bending_form not in BENDING_FORMS:
+        raise ValueError(f"bending form must be one of {BENDING_FORMS}, got {bending_form!r}")
     geom = build_reference(vertices)
     a0, area0 = rest_metric(geom.x0, geom.faces)
     Q = np.linalg.inv(a0)
@@ -132,5 +205,8 @@ def build_model(material: Material, vertices: int) -> ShellModel:
     C = stretching.stiffness(t, S, area0, material.stretch_modulus, material.poisson)
     K = bending.stiffness(t, S, area0, material.poisson, material.bending_modulus)
     s0 = bending.hinge_scalars(geom.x0, geom.stencil)
-    return ShellModel(geometry=geom, material=material, alpha0=alpha0, area0=area0, C_stretch=C,
-                      s0=s0, K_bend=K, volume0=volume.volume(geom.x0, geom.faces))
+    common = dict(geometry=geom, material=material, alpha0=alpha0, area0=area0, C_stretch=C,
+                  s0=s0, K_bend=K, volume0=volume.volume(geom.x0, geom.faces))
+    if bending_form == "cotangent":
+        return CotangentShellModel(**common, pattern=cotangent.build_star_pattern(geom.faces, geom.n_vertices))
+    return ShellModel(**common)

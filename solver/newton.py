@@ -75,7 +75,7 @@ class NewtonSolver:
         self.settings = settings
         g = model.geometry
         self.pinned = gauge_dofs(g.x0)
-        self._kkts = {1: KKTSolver(BorderedPattern(g.hess_indptr, g.hess_indices, self.pinned), settings.backend)}
+        self._kkts = {1: KKTSolver(BorderedPattern(model.hess_indptr, model.hess_indices, self.pinned), settings.backend)}
         self.kkt = self._kkts[1]
         self.hold = None       # (C (n, 2), targets (2,)) of the dimple-position constraints
         self._last = None      # (solve, k, V_t, x) of the last converged equilibrium (tangent predictor)
@@ -119,7 +119,7 @@ class NewtonSolver:
             cols.append((w[:, None] * x0 - A[:, None] * m[None, :]).ravel())
         C = np.column_stack(cols)
         if 3 not in self._kkts:
-            self._kkts[3] = KKTSolver(BorderedPattern(g.hess_indptr, g.hess_indices, self.pinned, k=3),
+            self._kkts[3] = KKTSolver(BorderedPattern(self.model.hess_indptr, self.model.hess_indices, self.pinned, k=3),
                                       self.settings.backend)
         self._set_hold((C, C.T @ x.ravel()))
 
@@ -186,7 +186,7 @@ class NewtonSolver:
     def _matrix(self, a_data):
         """A with the pinned DOFs decoupled (unit diagonal), as in the bordered system."""
         g = self.model.geometry
-        A = sp.csc_matrix((a_data, g.hess_indices, g.hess_indptr), shape=(g.n_dof, g.n_dof)).tolil()
+        A = sp.csc_matrix((a_data, self.model.hess_indices, self.model.hess_indptr), shape=(g.n_dof, g.n_dof)).tolil()
         A[self.pinned, :] = 0.0
         A[:, self.pinned] = 0.0
         for k in self.pinned:

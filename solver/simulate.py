@@ -82,9 +82,12 @@ def versions() -> dict:
 def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max: float = 0.8, seed: int = 0,
              out_dir=None, progress: bool = False, mesh_dv=DEFAULT_MESH_DV,
              newton: NewtonSettings | None = None, step_max: float = 0.02,
-             fold_probe_dv: tuple = (), hold_release: float | None = None) -> SimulationResult:
+             fold_probe_dv: tuple = (), hold_release: float | None = None,
+             bending: str = "koiter") -> SimulationResult:
     """Deflate a shell of Foppl-von Karman number ``fvk`` and Poisson ratio ``poisson``
-    from DeltaV/V = 0 to ``dv_max``; see deflate.py for the protocol."""
+    from DeltaV/V = 0 to ``dv_max``; see deflate.py for the protocol. ``bending``: the
+    minimised bending energy, 'koiter' (midedge Koiter, default) or 'cotangent' (the paper's
+    vertex form; model.CotangentShellModel)."""
     import pandas as pd
 
     material = Material(fvk, poisson)
@@ -94,7 +97,7 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     vertices = default_vertices(fvk) if vertices is None else vertices
     vertices = ICOSPHERE_VERTICES[icosphere_subdivisions(vertices)]
     t0 = time.perf_counter()
-    model = build_model(material, vertices)
+    model = build_model(material, vertices, bending)
     settings = DeflationSettings(dv_max=dv_max, seed=seed, step_max=step_max, newton=newton or NewtonSettings(),
                                  fold_probe_dv=tuple(fold_probe_dv), hold_release=hold_release)
     out = Path(out_dir) if out_dir is not None else None
@@ -120,8 +123,10 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
                         buckle2_dv_over_v=(8470 * fvk**-1.085 if fvk >= 4170 else None),
                         folds_deflated=0.940 * material.d_over_r**-0.5),
             solver_version=__version__, versions=versions(), linear_solver=backend_name(settings.newton.backend),
-            settings=dict(asdict(settings), mesh="icosphere (trimesh)", energy="CST Green-strain stretching + "
-                          "midedge Koiter bending (SPEC 2)"),
+            settings=dict(asdict(settings), mesh="icosphere (trimesh)", bending=bending,
+                          energy="CST Green-strain stretching + " + (
+                              "midedge Koiter bending (SPEC 2)" if bending == "koiter" else
+                              "vertex-form bending on cotangent mean curvature, mixed Voronoi areas (SPEC 2)")),
         )
         s.update(transitions(recs, material) if recs else {})
         if solver is not None:

@@ -35,6 +35,9 @@ def register(subparsers):
     p.add_argument("--hold-release", type=float, default=None, metavar="F",
                    help="re-solve without the dimple hold (and re-anchor it) whenever its reaction exceeds F "
                         "times |DeltaP| (e.g. 0.05; default: never)")
+    p.add_argument("--bending", choices=("koiter", "cotangent"), default="koiter",
+                   help="minimised bending energy: koiter (midedge discrete Koiter, default) or cotangent "
+                        "(the paper's vertex form on cotangent mean curvature, as Surface Evolver)")
     p.add_argument("--linear-solver", choices=("auto", "scipy"), default="auto",
                    help="auto: MKL PARDISO when installed (fast, with inertia), else scipy SuperLU")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -84,7 +87,8 @@ def run(args) -> int:
                        out_dir=out, progress=not args.no_progress and sys.stderr.isatty(),
                        mesh_dv=tuple(args.mesh_at) if args.mesh_at is not None else DEFAULT_MESH_DV,
                        newton=NewtonSettings(backend=args.linear_solver), step_max=args.step_max,
-                       fold_probe_dv=tuple(args.fold_probes), hold_release=args.hold_release)
+                       fold_probe_dv=tuple(args.fold_probes), hold_release=args.hold_release,
+                       bending=args.bending)
     except KeyboardInterrupt:
         sys.stderr.write(f"shellinfer: interrupted; the equilibria finished so far are in {out}/trajectory.csv\n")
         return 130

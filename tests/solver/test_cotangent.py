@@ -1,0 +1,108 @@
+"""The paper's vertex-form bending energy as a minimised energy (energy/cotangent.py,
+model.CotangentShellModel): finite-difference gradient and Hessian (with obtuse faces, so every
+mixed-area branch is exercised), its value against the independent |K| implementation in
+energy/cotan.py, the rest sphere nearly force-free and stationary under uniform scaling, and the
+pre-buckling pressure on the linear law."""
+
+import numpy as np
+import pytest
+
+from shellinfer.solver.energy import cotan, cotangent
+from shellinfer.solver.material import Material
+from shellinfer.solver.model import build_model
+from shellinfer.solver.newton import NewtonSolver
+
+
+@pytest.fixture(scope="module")
+def model():
+    return build_model(Material(fvk=2.0e4, poisson=0.3), 642, "cotangent")
+
+
+def _deformed(model, seed=0, amp=0.04):
+    rng = np.random.default_rng(seed)
+    x0 = model.geometry.x0
+    return x0 * (1 + amp * rng.standard_normal((len(x0), 1))) + 0.5 * amp * rng.standard_normal(x0.shape)
+
+
+def _n_obtuse(x, faces):
+    p = [x[faces[:, i]] for i in range(3)]
+    dots = [np.einsum("ij,ij->i", p[(r + 1) % 3] - p[r], p[(r + 2) % 3] - p[r]) for r in range(3)]
+    return int((np.stack(dots, 1) < 0).any(1).sum())
+
+
+def test_bending_gradient_and_hessian_match_finite_differences(model):
+    g, m = model.geometry, model.material
+    c0, ge = m.spontaneous_curvature_eff, m.surface_tension_eff
+    x = _deformed(model, amp=0.06)
+    assert _n_obtuse(x, g.faces) > 20  # the A_f/2 and A_f/4 branches are exercised
+    E, gr, hd = cotangent.energy_grad_hess(x, g.faces, model.pattern, c0, ge)
+    assert E == pytest.approx(cotangent.energy(x, g.faces, g.n_vertices, c0, ge), rel=1e-12)
+    H = model.derivatives(x)[4].copy()
+    H.data[:] = hd
+    rng = np.random.default_rng(1)
+    eps = 1e-6
+    for _ in range(3):
+        d = rng.standard_normal(x.shape)
+        ep = cotangent.energy(x + eps * d, g.faces, g.n_vertices, c0, ge)
+        em = cotangent.energy(x - eps * d, g.faces, g.n_vertices, c0, ge)
+        assert (ep - em) / (2 * eps) == pytest.approx(gr @ d.ravel(), rel=1e-6)
+        gp = cotangent.energy_grad_hess(x + eps * d, g.faces, model.pattern, c0, ge, hessian=False)[1]
+        gm = cotangent.energy_grad_hess(x - eps * d, g.faces, model.pattern, c0, ge, hessian=False)[1]
+        fd = (gp - gm) / (2 * eps)
+        assert np.abs(fd - H @ d.ravel()).max() < 1e-6 * np.abs(fd).max()
+    assert abs(H - H.T).max() < 1e-10 * abs(H).max()
+
+
+def test_assembled_model_derivatives(model):
+    x = _deformed(model, seed=2)
+    E, gE, V, gV, HE, HV = model.derivatives(x)
+    assert E == pytest.approx(model.energy(x), rel=1e-12)
+    d = np.random.default_rng(3).standard_normal(x.size)
+    eps = 1e-6
+    xp, xm = x + eps * d.reshape(x.shape), x - eps * d.reshape(x.shape)
+    assert (model.energy(xp) - model.energy(xm)) / (2 * eps) == pytest.approx(gE @ d, rel=1e-6)
+    fd = (model.derivatives(xp, hessian=False)[1] - model.derivatives(xm, hessian=False)[1]) / (2 * eps)
+    assert np.abs(fd - HE @ d).max() < 1e-6 * np.abs(fd).max()
+    fdv = (model.derivatives(xp, hessian=False)[3] - model.derivatives(xm, hessian=False)[3]) / (2 * eps)
+    assert np.abs(fdv - HV @ d).max() < 1e-6 * np.abs(fdv).max()
+    t = model.energy_terms(x)
+    assert t["total"] == pytest.approx(E, rel=1e-12)
+
+
+def test_value_matches_the_independent_cotangent_implementation(model):
+    """cotan.py takes c_v = +-|K_v| (the whole mean-curvature vector); cotangent.py its normal
+    component. Identical on the sphere, within a fraction of a percent on a rough shape."""
+    g, m = model.geometry, model.material
+    for x, rel in ((g.x0, 1e-5), (_deformed(model, amp=0.01), 1e-2)):
+        e_new = cotangent.energy(x, g.faces, g.n_vertices, m.spontaneous_curvature_eff, m.surface_tension_eff)
+        assert e_new == pytest.approx(cotan.paper_bending_energy(x, g.faces, m.poisson), rel=rel)
+
+
+@pytest.mark.parametrize("vertices", [642, 2562])
+def test_rest_sphere_nearly_force_free_and_scale_stationary(vertices):
+    m = build_model(Material(fvk=9330, poisson=0.5), vertices, "cotangent")
+    g = m.geometry
+    E, gE, V, gV, _, _ = m.derivatives(g.x0, hessian=False)
+    # Residual force density with the best pressure removed, against the buckling pressure.
+    lam = (gE @ gV) / (gV @ gV)
+    f = np.abs(gE - lam * gV).reshape(-1, 3).max(1) / g.vertex_areas()
+    assert f.max() < 1e-3 * m.material.landau_pressure  # 2e-4 measured at 642-10,242 vertices
+    # Stationary under x -> (1 + e) x: the c0* and gamma_eff terms cancel (SPEC 2).
+    e = 1e-5
+    dE = (m.energy((1 + e) * g.x0) - m.energy((1 - e) * g.x0)) / (2 * e)
+    assert abs(dE) < 1e-4 * m.energy_terms(g.x0)["total"]
+
+
+def test_prebuckling_pressure_on_the_linear_law():
+    mat = Material(9330, 0.5)
+    m = build_model(mat, 2562, "cotangent")
+    s = NewtonSolver(m)
+    rng = np.random.default_rng(0)
+    x = m.geometry.x0
+    for dv in (0.01, 0.02):
+        vt = m.volume0 * (1 - dv)
+        eq = s.solve(m.project_volume(x, vt), vt, rng)
+        assert eq.converged and eq.stable
+        x = eq.x
+        p = -eq.lam / mat.landau_pressure
+        assert mat.linear_dv_over_v(p) == pytest.approx(dv, rel=0.05)
