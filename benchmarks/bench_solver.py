@@ -1,6 +1,7 @@
 """Benchmark of the forward solver (not a test): one full deflation, timed.
 
-    python benchmarks/bench_solver.py [--vertices 10242] [--fvk 9330] [--poisson 0.3] [--dv-max 0.8] [--out DIR]
+    python benchmarks/bench_solver.py [--vertices 10242] [--fvk 9330] [--poisson 0.3] [--dv-max 0.8]
+                                      [--bending koiter|cotangent|cotangent-perp] [--out DIR]
 
 Prints wall time, time per equilibrium, Newton iterations, factorisations and their time,
 derivative time and peak memory (max RSS). Target (issue 2): <= 60 s and <= 2 GB at 10,242
@@ -23,6 +24,7 @@ def main():
     ap.add_argument("--poisson", type=float, default=0.3)
     ap.add_argument("--dv-max", type=float, default=0.8)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--bending", choices=("koiter", "cotangent", "cotangent-perp"), default="koiter")
     ap.add_argument("--out", help="keep the run's trajectory, summary and meshes here (default: a temporary directory)")
     args = ap.parse_args()
     from shellinfer.solver import simulate
@@ -30,11 +32,11 @@ def main():
     from shellinfer.solver.linalg import backend_name
 
     # Compile the numba kernels outside the timed region (cached on disk afterwards).
-    simulate(1000, 0.3, vertices=42, dv_max=0.002)
+    simulate(1000, 0.3, vertices=42, dv_max=0.002, bending=args.bending)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         res = simulate(args.fvk, args.poisson, vertices=args.vertices, dv_max=args.dv_max, seed=args.seed,
-                       out_dir=args.out or tmp)
+                       out_dir=args.out or tmp, bending=args.bending)
         wall = time.perf_counter() - t0
     s = res.summary
     c = s["counters"]
@@ -42,7 +44,7 @@ def main():
     out = {
         "machine": f"{platform.machine()} {platform.processor() or ''} cores={__import__('os').cpu_count()}",
         "linear_solver": backend_name(), "numba": HAVE_NUMBA,
-        "vertices": s["vertices"], "fvk": args.fvk, "poisson": args.poisson,
+        "bending": args.bending, "vertices": s["vertices"], "fvk": args.fvk, "poisson": args.poisson,
         "dv_reached": s["dv_reached"], "stop_reason": s["stop_reason"],
         "equilibria": s["steps"], "wall_s": round(wall, 1), "s_per_equilibrium": round(wall / max(1, s["steps"]), 2),
         "newton_iterations": c["newton_iterations"], "factorizations": c["factorizations"],

@@ -138,12 +138,18 @@ class ShellModel:
 class CotangentShellModel(ShellModel):
     """The same shell with the paper's vertex form of the bending energy minimised instead of
     the Koiter one (energy/cotangent.py): sum_v a_v [1/2 (c_v - c0*)^2 + gamma_eff], cotangent
-    mean curvature on mixed Voronoi areas. The Koiter energy is still reported (energy_koiter)
-    as a cross-check; its Hessian pattern is the union of the vertex stars."""
+    mean curvature on mixed Voronoi areas, plus |g_t|^2 / 2a (the tangential part of the
+    discrete mean-curvature vector) unless ``perp`` (Surface Evolver's star_perp form, which
+    drops it and is unsound when minimised). The Koiter energy is still reported
+    (energy_koiter) as a cross-check. Hessian pattern: the union of the vertex stars (the
+    same pattern as the Koiter stencils' on an icosphere)."""
 
     pattern: cotangent.StarPattern = None
+    perp: bool = False
 
-    bending_form = "cotangent"
+    @property
+    def bending_form(self) -> str:
+        return "cotangent-perp" if self.perp else "cotangent"
 
     @property
     def hess_indptr(self) -> np.ndarray:
@@ -156,17 +162,20 @@ class CotangentShellModel(ShellModel):
     def _bend(self, x):
         m = self.material
         return cotangent.energy(x, self.geometry.faces, self.geometry.n_vertices,
-                                m.spontaneous_curvature_eff, m.surface_tension_eff)
+                                m.spontaneous_curvature_eff, m.surface_tension_eff, self.perp)
 
     def energy(self, x: np.ndarray) -> float:
         return stretching.energy(x, self.geometry.faces, self.alpha0, self.C_stretch) + self._bend(x)
 
     def energy_terms(self, x: np.ndarray) -> dict:
-        """As ShellModel.energy_terms, with bend and surface the vertex form's own split."""
+        """As ShellModel.energy_terms, with bend and surface the vertex form's own split (bend
+        includes the tangential term |g_t|^2 / 2a unless perp)."""
         g, m = self.geometry, self.material
         e_s = stretching.energy(x, g.faces, self.alpha0, self.C_stretch)
-        a, s, c = cotangent.vertex_terms(x, g.faces, g.n_vertices)
+        a, s, c, g2 = cotangent.vertex_terms(x, g.faces, g.n_vertices)
         e_b = float(0.5 * m.bending_modulus * np.sum(a * (c - m.spontaneous_curvature_eff) ** 2))
+        if not self.perp:
+            e_b += float(0.5 * m.bending_modulus * np.sum((g2 - s * s) / a))
         e_surf = float(m.surface_tension_eff * a.sum())
         return {"stretch": e_s, "koiter": bending.energy(x, g.stencil, self.s0, self.K_bend),
                 "total": e_s + e_b + e_surf, "bend": e_b, "surface": e_surf, "area": float(a.sum())}
@@ -175,7 +184,7 @@ class CotangentShellModel(ShellModel):
         g, m, P = self.geometry, self.material, self.pattern
         e_s, gs, hs = stretching.energy_grad_hess(x, g.faces, self.alpha0, self.C_stretch, hessian=hessian)
         e_b, gE, hb = cotangent.energy_grad_hess(x, g.faces, P, m.spontaneous_curvature_eff,
-                                                 m.surface_tension_eff, hessian=hessian)
+                                                 m.surface_tension_eff, perp=self.perp, hessian=hessian)
         V, gv, hv = volume.volume_grad_hess(x, g.faces, hessian=hessian)
         gE = gE + volume.assemble_gradient(gs, g.faces, g.n_vertices)
         gV = volume.assemble_gradient(gv, g.faces, g.n_vertices)
@@ -189,12 +198,14 @@ class CotangentShellModel(ShellModel):
         return e_s + e_b, gE, V, gV, HE, HV
 
 
-BENDING_FORMS = ("koiter", "cotangent")
+BENDING_FORMS = ("koiter", "cotangent", "cotangent-perp")
 
 
 def build_model(material: Material, vertices: int, bending_form: str = "koiter") -> ShellModel:
     """The discrete shell on the icosphere nearest ``vertices``; ``bending_form`` 'koiter'
-    (midedge Koiter energy, the default) or 'cotangent' (the paper's vertex form)."""
+    (midedge Koiter energy, the default), 'cotangent' (the paper's vertex form with the whole
+    mean-curvature vector) or 'cotangent-perp' (its normal part only, as Surface Evolver's
+    star_perp_sq_mean_curvature; has spurious mesh modes, for comparison only)."""
     if bending_form not in BENDING_FORMS:
         raise ValueError(f"bending form must be one of {BENDING_FORMS}, got {bending_form!r}")
     geom = build_reference(vertices)
@@ -207,6 +218,7 @@ def build_model(material: Material, vertices: int, bending_form: str = "koiter")
     s0 = bending.hinge_scalars(geom.x0, geom.stencil)
     common = dict(geometry=geom, material=material, alpha0=alpha0, area0=area0, C_stretch=C,
                   s0=s0, K_bend=K, volume0=volume.volume(geom.x0, geom.faces))
-    if bending_form == "cotangent":
-        return CotangentShellModel(**common, pattern=cotangent.build_star_pattern(geom.faces, geom.n_vertices))
+    if bending_form.startswith("cotangent"):
+        return CotangentShellModel(**common, pattern=cotangent.build_star_pattern(geom.faces, geom.n_vertices),
+                                   perp=bending_form == "cotangent-perp")
     return ShellModel(**common)

@@ -79,6 +79,14 @@ def versions() -> dict:
     return out
 
 
+_BENDING_NAMES = {
+    "koiter": "midedge Koiter bending (SPEC 2)",
+    "cotangent": "vertex-form bending on the cotangent mean-curvature vector, mixed Voronoi areas (SPEC 2)",
+    "cotangent-perp": "vertex-form bending on the normal part of the cotangent mean-curvature vector "
+                      "(Surface Evolver's star_perp form), mixed Voronoi areas",
+}
+
+
 def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max: float = 0.8, seed: int = 0,
              out_dir=None, progress: bool = False, mesh_dv=DEFAULT_MESH_DV,
              newton: NewtonSettings | None = None, step_max: float = 0.02,
@@ -86,8 +94,11 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
              bending: str = "koiter") -> SimulationResult:
     """Deflate a shell of Foppl-von Karman number ``fvk`` and Poisson ratio ``poisson``
     from DeltaV/V = 0 to ``dv_max``; see deflate.py for the protocol. ``bending``: the
-    minimised bending energy, 'koiter' (midedge Koiter, default) or 'cotangent' (the paper's
-    vertex form; model.CotangentShellModel)."""
+    minimised bending energy, 'koiter' (midedge Koiter, default), 'cotangent' (the paper's
+    vertex form) or 'cotangent-perp' (its star_perp variant; model.CotangentShellModel).
+    """
+    if bending not in _BENDING_NAMES:
+        raise ValueError(f"bending must be one of {tuple(_BENDING_NAMES)}, got {bending!r}")
     import pandas as pd
 
     material = Material(fvk, poisson)
@@ -124,9 +135,7 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
                         folds_deflated=0.940 * material.d_over_r**-0.5),
             solver_version=__version__, versions=versions(), linear_solver=backend_name(settings.newton.backend),
             settings=dict(asdict(settings), mesh="icosphere (trimesh)", bending=bending,
-                          energy="CST Green-strain stretching + " + (
-                              "midedge Koiter bending (SPEC 2)" if bending == "koiter" else
-                              "vertex-form bending on cotangent mean curvature, mixed Voronoi areas (SPEC 2)")),
+                          energy="CST Green-strain stretching + " + _BENDING_NAMES[bending]),
         )
         s.update(transitions(recs, material) if recs else {})
         if solver is not None:

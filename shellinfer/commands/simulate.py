@@ -35,9 +35,10 @@ def register(subparsers):
     p.add_argument("--hold-release", type=float, default=None, metavar="F",
                    help="re-solve without the dimple hold (and re-anchor it) whenever its reaction exceeds F "
                         "times |DeltaP| (e.g. 0.05; default: never)")
-    p.add_argument("--bending", choices=("koiter", "cotangent"), default="koiter",
-                   help="minimised bending energy: koiter (midedge discrete Koiter, default) or cotangent "
-                        "(the paper's vertex form on cotangent mean curvature, as Surface Evolver)")
+    p.add_argument("--bending", choices=("koiter", "cotangent", "cotangent-perp"), default="koiter",
+                   help="minimised bending energy: koiter (midedge discrete Koiter, default), cotangent (the "
+                        "paper's vertex form on the cotangent mean-curvature vector) or cotangent-perp (its "
+                        "normal part only, Surface Evolver's star_perp form: has spurious mesh modes)")
     p.add_argument("--linear-solver", choices=("auto", "scipy"), default="auto",
                    help="auto: MKL PARDISO when installed (fast, with inertia), else scipy SuperLU")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

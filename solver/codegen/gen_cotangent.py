@@ -6,8 +6,9 @@ first and second derivatives in the face's 9 coordinates:
     N  = (x_j - x_v) x (x_k - x_v)  (3)  twice the face's vector area
     A  = |N| / 2              (1)  face area
     Vor = (|x_k - x_v|^2 cot_j + |x_j - x_v|^2 cot_k) / 8  (1)  Voronoi share of v (Meyer 2003)
-and, per vertex, psi(g, N, a) = s^2 / (2 a) - c0 s + beta a with s = g . N / |N| and its
-derivatives in (g, N, a). See energy/cotangent.py for how they combine.
+and, per vertex, psi(g, N, a) = |g|^2 / (2 a) - c0 s + beta a with s = g . N / |N| (and the
+normal-only variant s^2 / (2 a) - c0 s + beta a) with derivatives in (g, N, a). See
+energy/cotangent.py for how they combine.
 
 Run:  python solver/codegen/gen_cotangent.py > solver/energy/_cotangent_numba.py
 """
@@ -70,26 +71,34 @@ def main():
     out.write("                for b in range(a + 1, 9):\n")
     out.write("                    hq[qq, b, a] = hq[qq, a, b]\n\n\n")
 
-    # psi(z), z = (g0, g1, g2, N0, N1, N2, a).
+    # psi(z), z = (g0, g1, g2, N0, N1, N2, a): two forms of the quadratic term.
     zs = sp.symbols("g0 g1 g2 n0 n1 n2 a", real=True)
     c0, beta = sp.symbols("c0 beta", real=True)
     g, n, a = sp.Matrix(zs[:3]), sp.Matrix(zs[3:6]), zs[6]
     s = g.dot(n) / sp.sqrt(n.dot(n))
-    psi = s**2 / (2 * a) - c0 * s + beta * a
-    pex = [psi] + [sp.diff(psi, z) for z in zs]
-    ptg = ["val"] + [f"dp[{i}]" for i in range(7)]
-    for i in range(7):
-        for j in range(i, 7):
-            pex.append(sp.diff(psi, zs[i], zs[j]))
-            ptg.append(f"hp[{i}, {j}]")
-    out.write("@numba.njit(cache=True, nogil=True)\n")
-    out.write("def vertex_psi(z, c0, beta, dp, hp):\n")
-    out.write('    """psi = s^2/(2a) - c0 s + beta a, s = g.N/|N|, z = (g, N, a); fills dp (7,), hp (7, 7)."""\n')
-    for i, nm in enumerate(["g0", "g1", "g2", "n0", "n1", "n2", "a"]):
-        out.write(f"    {nm} = z[{i}]\n")
-    _emit_block(out, pex, ptg, "    ")
-    out.write("    for i in range(7):\n        for j in range(i + 1, 7):\n            hp[j, i] = hp[i, j]\n")
-    out.write("    return val\n")
+    forms = {
+        "vertex_psi": (g.dot(g) / (2 * a) - c0 * s + beta * a,
+                       "psi = |g|^2/(2a) - c0 s + beta a (whole mean-curvature vector), s = g.N/|N|"),
+        "vertex_psi_perp": (s**2 / (2 * a) - c0 * s + beta * a,
+                            "psi = s^2/(2a) - c0 s + beta a (its normal part only), s = g.N/|N|"),
+    }
+    for i_form, (fname, (psi, doc)) in enumerate(forms.items()):
+        if i_form:
+            out.write("\n\n")
+        pex = [psi] + [sp.diff(psi, z) for z in zs]
+        ptg = ["val"] + [f"dp[{i}]" for i in range(7)]
+        for i in range(7):
+            for j in range(i, 7):
+                pex.append(sp.diff(psi, zs[i], zs[j]))
+                ptg.append(f"hp[{i}, {j}]")
+        out.write("@numba.njit(cache=True, nogil=True)\n")
+        out.write(f"def {fname}(z, c0, beta, dp, hp):\n")
+        out.write(f'    """{doc}; z = (g, N, a); fills dp (7,), hp (7, 7)."""\n')
+        for i, nm in enumerate(["g0", "g1", "g2", "n0", "n1", "n2", "a"]):
+            out.write(f"    {nm} = z[{i}]\n")
+        _emit_block(out, pex, ptg, "    ")
+        out.write("    for i in range(7):\n        for j in range(i + 1, 7):\n            hp[j, i] = hp[i, j]\n")
+        out.write("    return val\n")
 
 
 if __name__ == "__main__":

@@ -1096,7 +1096,85 @@ def face_quantities(X, q, dq, hq, want_hess):
 
 @numba.njit(cache=True, nogil=True)
 def vertex_psi(z, c0, beta, dp, hp):
-    """psi = s^2/(2a) - c0 s + beta a, s = g.N/|N|, z = (g, N, a); fills dp (7,), hp (7, 7)."""
+    """psi = |g|^2/(2a) - c0 s + beta a (whole mean-curvature vector), s = g.N/|N|; z = (g, N, a); fills dp (7,), hp (7, 7)."""
+    g0 = z[0]
+    g1 = z[1]
+    g2 = z[2]
+    n0 = z[3]
+    n1 = z[4]
+    n2 = z[5]
+    a = z[6]
+    t0 = a**(-1.0)
+    t1 = g0**2 + g1**2 + g2**2
+    t2 = (1/2)*t1
+    t3 = g0*n0
+    t4 = g1*n1
+    t5 = g2*n2
+    t6 = t4 + t5
+    t7 = t3 + t6
+    t8 = n0**2
+    t9 = n1**2
+    t10 = n2**2
+    t11 = t10 + t8 + t9
+    t12 = c0/numpy.sqrt(t11)
+    t13 = t11**(-1.0)
+    t14 = a**(-2.0)
+    t15 = t13*t8
+    t16 = c0/t11**(3/2)
+    t17 = n0*t16
+    t18 = n1*t17
+    t19 = n2*t17
+    t20 = t13*t9
+    t21 = n1*n2*t16
+    t22 = t10*t13
+    t23 = 3*t7
+    t24 = t13*t7
+    t25 = 3*n0*t24
+    val = a*beta + t0*t2 - t12*t7
+    dp[0] = g0*t0 - n0*t12
+    dp[1] = g1*t0 - n1*t12
+    dp[2] = g2*t0 - n2*t12
+    dp[3] = t12*(-g0 + n0*t13*t7)
+    dp[4] = t12*(-g1 + n1*t13*t7)
+    dp[5] = t12*(-g2 + n2*t13*t7)
+    dp[6] = beta - t14*t2
+    hp[0, 0] = t0
+    hp[0, 1] = 0
+    hp[0, 2] = 0
+    hp[0, 3] = t12*(t15 - 1)
+    hp[0, 4] = t18
+    hp[0, 5] = t19
+    hp[0, 6] = -g0*t14
+    hp[1, 1] = t0
+    hp[1, 2] = 0
+    hp[1, 3] = t18
+    hp[1, 4] = t12*(t20 - 1)
+    hp[1, 5] = t21
+    hp[1, 6] = -g1*t14
+    hp[2, 2] = t0
+    hp[2, 3] = t19
+    hp[2, 4] = t21
+    hp[2, 5] = t12*(t22 - 1)
+    hp[2, 6] = -g2*t14
+    hp[3, 3] = t16*(-t15*t23 + 3*t3 + t6)
+    hp[3, 4] = t16*(g0*n1 + g1*n0 - n1*t25)
+    hp[3, 5] = t16*(g0*n2 + g2*n0 - n2*t25)
+    hp[3, 6] = 0
+    hp[4, 4] = t16*(-t20*t23 + t3 + 3*t4 + t5)
+    hp[4, 5] = t16*(g1*n2 + g2*n1 - 3*n1*n2*t24)
+    hp[4, 6] = 0
+    hp[5, 5] = t16*(-t22*t23 + t3 + t4 + 3*t5)
+    hp[5, 6] = 0
+    hp[6, 6] = t1/a**3
+    for i in range(7):
+        for j in range(i + 1, 7):
+            hp[j, i] = hp[i, j]
+    return val
+
+
+@numba.njit(cache=True, nogil=True)
+def vertex_psi_perp(z, c0, beta, dp, hp):
+    """psi = s^2/(2a) - c0 s + beta a (its normal part only), s = g.N/|N|; z = (g, N, a); fills dp (7,), hp (7, 7)."""
     g0 = z[0]
     g1 = z[1]
     g2 = z[2]

@@ -9,9 +9,15 @@ with, at each vertex v,
     N_v = sum_f (x_j - x_v) x (x_k - x_v) (area-weighted vertex normal, unnormalised)
     a_v = sum_f mixed area of v in f       (Voronoi share for non-obtuse faces, A_f/2 at an obtuse
                                           corner, A_f/4 at the other corners: Meyer et al. 2003)
-    c_v = (g_v . N_v / |N_v|) / a_v        (the normal component of the mean-curvature vector,
-                                          as Surface Evolver's star_perp_sq_mean_curvature)
-so that per vertex psi = s^2 / (2 a) - c0 s + (c0^2/2 + gamma_eff) a with s = g . N/|N| (kappa = 1).
+    c_v = (g_v . N_v / |N_v|) / a_v        (the normal component of the mean-curvature vector)
+and per vertex (kappa = 1, s = g . N/|N| = c a, beta = c0^2/2 + gamma_eff)
+    psi = |g|^2 / (2 a) - c0 s + beta a = a [1/2 (c - c0)^2 + gamma_eff] + |g_t|^2 / (2 a)
+(``perp=False``, the default), or Surface Evolver's star_perp_sq_mean_curvature form
+    psi = s^2 / (2 a) - c0 s + beta a  (``perp=True``), which drops the tangential part g_t of the
+discrete mean-curvature vector. Both are the paper's energy in the continuum limit (g_t -> 0).
+The perp form is unsound as a *minimised* energy: it leaves mesh-scale modes with a tangential
+area gradient unpenalised, and Newton finds them (fvk 6.06e4, nu 0.5, 10,242 vertices, dV/V 0.6:
+44 kappa of |g_t|^2 / 2a, a Koiter energy 41 kappa above its own value; docs/solver.md).
 Barycentric areas would leave a ~15 % curvature error at the icosphere's 12 five-fold vertices
 that refinement does not remove (NOTES); mixed areas leave ~1e-4 of the buckling force there.
 
@@ -27,10 +33,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
-from ._cotangent_numba import face_quantities, vertex_psi
+try:  # the per-vertex kernels exist only compiled (a numpy version would be ~100x slower)
+    import numba
+
+    from ._cotangent_numba import face_quantities, vertex_psi, vertex_psi_perp
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - numba missing
+    HAVE_NUMBA = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,7 +125,7 @@ def build_star_pattern(faces: np.ndarray, n_vertices: int) -> StarPattern:
 
 
 def vertex_terms(x: np.ndarray, faces: np.ndarray, n_vertices: int):
-    """(a_v, s_v = g_v . N_v/|N_v|, c_v = s_v / a_v), vectorised numpy (values only)."""
+    """(a_v, s_v = g_v . N_v/|N_v|, c_v = s_v / a_v, |g_v|^2), vectorised numpy (values only)."""
     p = [x[faces[:, i]] for i in range(3)]
     Nf = np.cross(p[1] - p[0], p[2] - p[0])
     twoA = np.linalg.norm(Nf, axis=1)
@@ -137,17 +149,22 @@ def vertex_terms(x: np.ndarray, faces: np.ndarray, n_vertices: int):
             N[:, c] += np.bincount(idx, weights=Nf[:, c], minlength=n_vertices)
         a += np.bincount(idx, weights=share, minlength=n_vertices)
     s = np.einsum("ij,ij->i", g, N) / np.linalg.norm(N, axis=1)
-    return a, s, s / a
+    return a, s, s / a, np.einsum("ij,ij->i", g, g)
 
 
-def energy(x, faces, n_vertices, c0, gamma_eff):
+def energy(x, faces, n_vertices, c0, gamma_eff, perp=False):
     """E_b of the module docstring (kappa = 1)."""
-    a, s, _ = vertex_terms(x, faces, n_vertices)
-    return float(np.sum(s * s / (2.0 * a) - c0 * s + (0.5 * c0 * c0 + gamma_eff) * a))
+    a, s, _, g2 = vertex_terms(x, faces, n_vertices)
+    quad = s * s if perp else g2
+    return float(np.sum(quad / (2.0 * a) - c0 * s + (0.5 * c0 * c0 + gamma_eff) * a))
 
 
-@numba.njit(cache=True, nogil=True)
-def _assemble(x, faces, star, size, star_faces, roles, local, star_pos, c0, beta, want_hess, grad, data):
+def _njit(f):
+    return numba.njit(cache=True, nogil=True)(f) if HAVE_NUMBA else f
+
+
+@_njit
+def _assemble(x, faces, star, size, star_faces, roles, local, star_pos, c0, beta, perp, want_hess, grad, data):
     N = star.shape[0]
     M = star_faces.shape[1]
     d = 3 * star.shape[1]
@@ -205,7 +222,10 @@ def _assemble(x, faces, star, size, star_faces, roles, local, star_pos, c0, beta
                     for a in range(9):
                         for b in range(9):
                             hsel[m, comp, a, b] = scale * hq[src, a, b]
-        val = vertex_psi(z, c0, beta, dp, hp)
+        if perp:
+            val = vertex_psi_perp(z, c0, beta, dp, hp)
+        else:
+            val = vertex_psi(z, c0, beta, dp, hp)
         E += val
         for a in range(nd):
             acc = 0.0
@@ -242,12 +262,14 @@ def _assemble(x, faces, star, size, star_faces, roles, local, star_pos, c0, beta
 
 
 
-def energy_grad_hess(x, faces, pattern: StarPattern, c0, gamma_eff, *, hessian=True):
+def energy_grad_hess(x, faces, pattern: StarPattern, c0, gamma_eff, *, perp=False, hessian=True):
     """(E_b, gradient (3N,), Hessian data over pattern (nnz,) or None)."""
+    if not HAVE_NUMBA:
+        raise RuntimeError("the cotangent bending form needs numba (pip install numba)")
     n = len(x)
     grad = np.zeros(3 * n)
     data = np.zeros(len(pattern.indices)) if hessian else np.zeros(1)
     E = _assemble(np.ascontiguousarray(x, dtype=np.float64), faces, pattern.star, pattern.size,
                   pattern.star_faces, pattern.roles, pattern.local, pattern.star_pos,
-                  float(c0), float(0.5 * c0 * c0 + gamma_eff), bool(hessian), grad, data)
+                  float(c0), float(0.5 * c0 * c0 + gamma_eff), bool(perp), bool(hessian), grad, data)
     return E, grad, (data if hessian else None)

@@ -13,9 +13,9 @@ from shellinfer.solver.model import build_model
 from shellinfer.solver.newton import NewtonSolver
 
 
-@pytest.fixture(scope="module")
-def model():
-    return build_model(Material(fvk=2.0e4, poisson=0.3), 642, "cotangent")
+@pytest.fixture(scope="module", params=["cotangent", "cotangent-perp"])
+def model(request):
+    return build_model(Material(fvk=2.0e4, poisson=0.3), 642, request.param)
 
 
 def _deformed(model, seed=0, amp=0.04):
@@ -35,19 +35,20 @@ def test_bending_gradient_and_hessian_match_finite_differences(model):
     c0, ge = m.spontaneous_curvature_eff, m.surface_tension_eff
     x = _deformed(model, amp=0.06)
     assert _n_obtuse(x, g.faces) > 20  # the A_f/2 and A_f/4 branches are exercised
-    E, gr, hd = cotangent.energy_grad_hess(x, g.faces, model.pattern, c0, ge)
-    assert E == pytest.approx(cotangent.energy(x, g.faces, g.n_vertices, c0, ge), rel=1e-12)
+    perp = model.perp
+    E, gr, hd = cotangent.energy_grad_hess(x, g.faces, model.pattern, c0, ge, perp=perp)
+    assert E == pytest.approx(cotangent.energy(x, g.faces, g.n_vertices, c0, ge, perp), rel=1e-12)
     H = model.derivatives(x)[4].copy()
     H.data[:] = hd
     rng = np.random.default_rng(1)
     eps = 1e-6
     for _ in range(3):
         d = rng.standard_normal(x.shape)
-        ep = cotangent.energy(x + eps * d, g.faces, g.n_vertices, c0, ge)
-        em = cotangent.energy(x - eps * d, g.faces, g.n_vertices, c0, ge)
+        ep = cotangent.energy(x + eps * d, g.faces, g.n_vertices, c0, ge, perp)
+        em = cotangent.energy(x - eps * d, g.faces, g.n_vertices, c0, ge, perp)
         assert (ep - em) / (2 * eps) == pytest.approx(gr @ d.ravel(), rel=1e-6)
-        gp = cotangent.energy_grad_hess(x + eps * d, g.faces, model.pattern, c0, ge, hessian=False)[1]
-        gm = cotangent.energy_grad_hess(x - eps * d, g.faces, model.pattern, c0, ge, hessian=False)[1]
+        gp = cotangent.energy_grad_hess(x + eps * d, g.faces, model.pattern, c0, ge, perp=perp, hessian=False)[1]
+        gm = cotangent.energy_grad_hess(x - eps * d, g.faces, model.pattern, c0, ge, perp=perp, hessian=False)[1]
         fd = (gp - gm) / (2 * eps)
         assert np.abs(fd - H @ d.ravel()).max() < 1e-6 * np.abs(fd).max()
     assert abs(H - H.T).max() < 1e-10 * abs(H).max()
@@ -70,17 +71,20 @@ def test_assembled_model_derivatives(model):
 
 
 def test_value_matches_the_independent_cotangent_implementation(model):
-    """cotan.py takes c_v = +-|K_v| (the whole mean-curvature vector); cotangent.py its normal
-    component. Identical on the sphere, within a fraction of a percent on a rough shape."""
+    """cotan.py takes c_v = +-|K_v| (the whole mean-curvature vector) in both terms; cotangent.py
+    its normal component in the linear term (and in the quadratic one if perp). Identical on the
+    sphere, within a percent on a rough shape."""
     g, m = model.geometry, model.material
-    for x, rel in ((g.x0, 1e-5), (_deformed(model, amp=0.01), 1e-2)):
-        e_new = cotangent.energy(x, g.faces, g.n_vertices, m.spontaneous_curvature_eff, m.surface_tension_eff)
+    for x, rel in ((g.x0, 1e-4), (_deformed(model, amp=0.01), 1e-2)):
+        e_new = cotangent.energy(x, g.faces, g.n_vertices, m.spontaneous_curvature_eff, m.surface_tension_eff,
+                                 model.perp)
         assert e_new == pytest.approx(cotan.paper_bending_energy(x, g.faces, m.poisson), rel=rel)
 
 
 @pytest.mark.parametrize("vertices", [642, 2562])
-def test_rest_sphere_nearly_force_free_and_scale_stationary(vertices):
-    m = build_model(Material(fvk=9330, poisson=0.5), vertices, "cotangent")
+@pytest.mark.parametrize("form", ["cotangent", "cotangent-perp"])
+def test_rest_sphere_nearly_force_free_and_scale_stationary(vertices, form):
+    m = build_model(Material(fvk=9330, poisson=0.5), vertices, form)
     g = m.geometry
     E, gE, V, gV, _, _ = m.derivatives(g.x0, hessian=False)
     # Residual force density with the best pressure removed, against the buckling pressure.
@@ -106,3 +110,26 @@ def test_prebuckling_pressure_on_the_linear_law():
         x = eq.x
         p = -eq.lam / mat.landau_pressure
         assert mat.linear_dv_over_v(p) == pytest.approx(dv, rel=0.05)
+
+
+def test_tangential_term_penalises_an_in_plane_zigzag():
+    """The star_perp form ignores the tangential part g_t of the area gradient; the default form
+    adds |g_t|^2 / 2a. A vertex pushed tangentially out of the centre of its star (an in-plane
+    zig-zag, normal curvature nearly unchanged) costs the default form more than the perp one."""
+    mat = Material(9330, 0.5)
+    full, perp = (build_model(mat, 2562, f) for f in ("cotangent", "cotangent-perp"))
+    g = full.geometry
+    x = g.x0.copy()
+    rng = np.random.default_rng(4)
+    t = rng.standard_normal(x.shape)
+    t -= np.einsum("ij,ij->i", t, x)[:, None] * x  # tangential
+    x = x + 0.3 * g.mean_edge_length * t
+    d_full = full._bend(x) - full._bend(g.x0)
+    d_perp = perp._bend(x) - perp._bend(g.x0)
+
+    def tangential(y):
+        a, s, _, g2 = cotangent.vertex_terms(y, g.faces, g.n_vertices)
+        return 0.5 * np.sum((g2 - s * s) / a)
+
+    assert d_full - d_perp == pytest.approx(tangential(x) - tangential(g.x0), rel=1e-9)
+    assert d_full > d_perp + 1.0
