@@ -133,3 +133,28 @@ def test_tangential_term_penalises_an_in_plane_zigzag():
 
     assert d_full - d_perp == pytest.approx(tangential(x) - tangential(g.x0), rel=1e-9)
     assert d_full > d_perp + 1.0
+
+
+def test_simulate_cli_with_the_cotangent_form(tmp_path):
+    """`shellinfer simulate --bending cotangent` runs, records the form, and its pre-buckling
+    pressure is the Koiter run's (both on the linear law); a bad form is a one-line error."""
+    import json
+    import subprocess
+    import sys
+
+    from shellinfer.solver import simulate
+
+    base = ["--fvk", "9330", "--poisson", "0.3", "--vertices", "642", "--dv-max", "0.01", "--no-progress"]
+    p = subprocess.run([sys.executable, "-m", "shellinfer.cli", "simulate", *base, "--bending", "cotangent",
+                        "--out", str(tmp_path)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["settings"]["bending"] == "cotangent" and "cotangent" in s["settings"]["energy"]
+    koiter = simulate(9330, 0.3, vertices=642, dv_max=0.01)
+    import pandas as pd
+
+    t = pd.read_csv(tmp_path / "trajectory.csv")
+    assert t["pressure_over_landau"].iloc[-1] == pytest.approx(koiter.trajectory["pressure_over_landau"].iloc[-1], rel=0.01)
+    bad = subprocess.run([sys.executable, "-m", "shellinfer.cli", "simulate", *base, "--bending", "dihedral",
+                          "--out", str(tmp_path)], capture_output=True, text=True)
+    assert bad.returncode == 2 and "invalid choice" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
