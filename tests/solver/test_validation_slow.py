@@ -12,9 +12,11 @@ from shellinfer.solver import Material, simulate
 pytestmark = pytest.mark.slow
 
 
-def test_first_buckling_gamma_9330_nu_05():
-    """d/R = 0.031: buckles at dV/V ~ 0.031, DeltaP ~ 2/sqrt(3(1-nu^2)) DeltaP_L (within 25 %)."""
-    res = simulate(9330, 0.5, vertices=10242, dv_max=0.05)
+@pytest.mark.parametrize("bending", ["koiter", "cotangent"])
+def test_first_buckling_gamma_9330_nu_05(bending):
+    """d/R = 0.031: buckles at dV/V ~ 0.031, DeltaP ~ 2/sqrt(3(1-nu^2)) DeltaP_L (within 25 %),
+    with either bending discretisation."""
+    res = simulate(9330, 0.5, vertices=10242, dv_max=0.05, bending=bending)
     s = res.summary
     assert s["buckle1_dv_over_v"] is not None
     assert s["buckle1_dv_over_v"] == pytest.approx(0.031, rel=0.25)
