@@ -101,6 +101,16 @@ def _resample_run(rows: pd.DataFrame, nodes: np.ndarray):
     else:
         nearest = right
     state = np.where(covered, rows["state"].to_numpy()[nearest], "")
+    # A shell that has buckled cannot be a sphere again at a smaller volume: a `spherical` row after
+    # a dimpled one is the observer losing a deep depression (seen in 12 rows of 3 runs at
+    # dV/V >= 0.72). Such rows give no state; a node takes the nearest correctly read equilibrium's.
+    raw = rows["state"].to_numpy()
+    seen = np.maximum.accumulate(raw != "spherical")
+    misread = (raw == "spherical") & np.concatenate([[False], seen[:-1]])
+    if misread.any() and (~misread).sum() > 0:
+        ok = np.flatnonzero(~misread)
+        nearest_ok = ok[np.argmin(np.abs(nodes[:, None] - dv[ok][None, :]), axis=1)]
+        state = np.where(covered, raw[nearest_ok], "")
     rim_all = rows["rim_angle_rad"].to_numpy(float)
     dimpled = (rows["state"].to_numpy() != "spherical") & np.isfinite(rim_all)
     rim = np.full(len(nodes), np.nan)
