@@ -198,7 +198,13 @@ class CotangentShellModel(ShellModel):
         return e_s + e_b, gE, V, gV, HE, HV
 
 
-BENDING_FORMS = ("koiter", "cotangent", "cotangent-perp")
+# The minimisable bending forms and how a run's provenance names them.
+BENDING_FORMS = {
+    "koiter": "midedge Koiter bending (SPEC 2)",
+    "cotangent": "vertex-form bending on the cotangent mean-curvature vector, mixed Voronoi areas (SPEC 2)",
+    "cotangent-perp": "vertex-form bending on the normal part of the cotangent mean-curvature vector "
+                      "(Surface Evolver's star_perp form), mixed Voronoi areas",
+}
 
 
 def build_model(material: Material, vertices: int, bending_form: str = "koiter") -> ShellModel:
@@ -207,7 +213,7 @@ def build_model(material: Material, vertices: int, bending_form: str = "koiter")
     mean-curvature vector) or 'cotangent-perp' (its normal part only, as Surface Evolver's
     star_perp_sq_mean_curvature; has spurious mesh modes, for comparison only)."""
     if bending_form not in BENDING_FORMS:
-        raise ValueError(f"bending form must be one of {BENDING_FORMS}, got {bending_form!r}")
+        raise ValueError(f"bending form must be one of {tuple(BENDING_FORMS)}, got {bending_form!r}")
     geom = build_reference(vertices)
     a0, area0 = rest_metric(geom.x0, geom.faces)
     Q = np.linalg.inv(a0)

@@ -23,7 +23,7 @@ from .deflate import DeflationSettings, EquilibriumRecord, deflate, transitions
 from .linalg import backend_name
 from .material import Material
 from .mesh import default_vertices, icosphere_subdivisions, ICOSPHERE_VERTICES
-from .model import build_model
+from .model import BENDING_FORMS, build_model
 from .newton import NewtonSettings
 
 log = logging.getLogger(__name__)
@@ -79,14 +79,6 @@ def versions() -> dict:
     return out
 
 
-_BENDING_NAMES = {
-    "koiter": "midedge Koiter bending (SPEC 2)",
-    "cotangent": "vertex-form bending on the cotangent mean-curvature vector, mixed Voronoi areas (SPEC 2)",
-    "cotangent-perp": "vertex-form bending on the normal part of the cotangent mean-curvature vector "
-                      "(Surface Evolver's star_perp form), mixed Voronoi areas",
-}
-
-
 def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max: float = 0.8, seed: int = 0,
              out_dir=None, progress: bool = False, mesh_dv=DEFAULT_MESH_DV,
              newton: NewtonSettings | None = None, step_max: float = 0.02,
@@ -97,8 +89,8 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     minimised bending energy, 'koiter' (midedge Koiter, default), 'cotangent' (the paper's
     vertex form) or 'cotangent-perp' (its star_perp variant; model.CotangentShellModel).
     """
-    if bending not in _BENDING_NAMES:
-        raise ValueError(f"bending must be one of {tuple(_BENDING_NAMES)}, got {bending!r}")
+    if bending not in BENDING_FORMS:
+        raise ValueError(f"bending must be one of {tuple(BENDING_FORMS)}, got {bending!r}")
     import pandas as pd
 
     material = Material(fvk, poisson)
@@ -135,7 +127,7 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
                         folds_deflated=0.940 * material.d_over_r**-0.5),
             solver_version=__version__, versions=versions(), linear_solver=backend_name(settings.newton.backend),
             settings=dict(asdict(settings), mesh="icosphere (trimesh)", bending=bending,
-                          energy="CST Green-strain stretching + " + _BENDING_NAMES[bending]),
+                          energy="CST Green-strain stretching + " + BENDING_FORMS[bending]),
         )
         s.update(transitions(recs, material) if recs else {})
         if solver is not None:

@@ -94,25 +94,22 @@ def _resample_run(rows: pd.DataFrame, nodes: np.ndarray):
     covered = nodes <= dv.max() + 1e-9
     pressure = np.where(covered, np.interp(nodes, dv, rows["pressure_over_landau"].to_numpy(float)), np.nan)
     # States are discrete: take the nearest equilibrium (the transition lies between two steps).
-    right = np.clip(np.searchsorted(dv, nodes), 1, len(dv) - 1) if len(dv) > 1 else np.zeros(len(nodes), int)
-    if len(dv) > 1:
-        left = right - 1
-        nearest = np.where(np.abs(nodes - dv[left]) <= np.abs(dv[right] - nodes), left, right)
-    else:
-        nearest = right
-    state = np.where(covered, rows["state"].to_numpy()[nearest], "")
     # A shell that has buckled cannot be a sphere again at a smaller volume: a `spherical` row after
     # a dimpled one is the observer losing a deep depression (seen in 12 rows of 3 runs at
     # dV/V >= 0.72). Such rows give no state; a node takes the nearest correctly read equilibrium's.
     raw = rows["state"].to_numpy()
     seen = np.maximum.accumulate(raw != "spherical")
-    misread = (raw == "spherical") & np.concatenate([[False], seen[:-1]])
-    if misread.any() and (~misread).sum() > 0:
-        ok = np.flatnonzero(~misread)
-        nearest_ok = ok[np.argmin(np.abs(nodes[:, None] - dv[ok][None, :]), axis=1)]
-        state = np.where(covered, raw[nearest_ok], "")
+    readable = ~((raw == "spherical") & np.concatenate([[False], seen[:-1]]))
+    dv_r, state_r = dv[readable], raw[readable]  # never empty: row 0 is the rest sphere
+    right = np.clip(np.searchsorted(dv_r, nodes), 1, len(dv_r) - 1) if len(dv_r) > 1 else np.zeros(len(nodes), int)
+    if len(dv_r) > 1:
+        left = right - 1
+        nearest = np.where(np.abs(nodes - dv_r[left]) <= np.abs(dv_r[right] - nodes), left, right)
+    else:
+        nearest = right
+    state = np.where(covered, state_r[nearest], "")
     rim_all = rows["rim_angle_rad"].to_numpy(float)
-    dimpled = (rows["state"].to_numpy() != "spherical") & np.isfinite(rim_all)
+    dimpled = (raw != "spherical") & np.isfinite(rim_all)
     rim = np.full(len(nodes), np.nan)
     if dimpled.any():
         rim_interp = np.interp(nodes, dv[dimpled], rim_all[dimpled])
