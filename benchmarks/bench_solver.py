@@ -48,7 +48,7 @@ def main():
         "dv_reached": s["dv_reached"], "stop_reason": s["stop_reason"],
         "equilibria": s["steps"], "wall_s": round(wall, 1), "s_per_equilibrium": round(wall / max(1, s["steps"]), 2),
         "newton_iterations": c["newton_iterations"], "factorizations": c["factorizations"],
-        "analyses": c.get("analyses"),
+        "analyses": c.get("analyses"), "gradient_checks": c.get("gradient_checks"),
         "factor_s": round(c["factor_seconds"], 1), "derivatives_s": round(c["derivative_seconds"], 1),
         "escapes": c["escapes"], "peak_rss_mb": round(peak_mb),
         "buckle1_dv_over_v": s["buckle1_dv_over_v"], "buckle1_theory": s["theory"]["buckle1_dv_over_v"],

@@ -105,7 +105,9 @@ class KKTSolver:
     alone), and the pattern never changes: after ``analyse_every`` numerical factorisations
     (phase 22) or whenever one needed perturbed pivots (iparm[13] > 0, when the old matching
     no longer suits the values and the inertia could be off), the next factorisation redoes
-    the analysis (phase 12). ``reanalyse()`` forces it (Newton calls it once per equilibrium).
+    the analysis (phase 12). ``reanalyse()`` forces it. Until solver 0.5.2 Newton forced it
+    once per equilibrium, which cost ~0.6 s per equilibrium at 10,242 vertices for nothing the
+    perturbed-pivot check does not already catch.
     """
 
     def __init__(self, pattern: BorderedPattern, backend: str = "auto", analyse_every: int = 25):

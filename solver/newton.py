@@ -11,6 +11,13 @@ energy at imposed volume and a cap on vertex displacements. A converged saddle (
 force density max_i |r_i| / A_i < gtol * DeltaP_Landau and |V - V_t| < vtol V_0. An
 unconverged state is reported as such, never recorded as an equilibrium.
 
+Gradient-first check (solver 0.6.0): after a full Newton step from a stable iterate (the
+local regime, residual < 1e-2 DeltaP_Landau) the new point is first tested with the
+gradient alone; if it meets the tolerance it is returned with the inertia of the
+factorisation behind that step, and that factorisation also serves the next tangent
+predictor. Until 0.5.2 every equilibrium ended with one more Hessian and factorisation
+only to re-read the inertia at a point one ~1e-4-edge step away.
+
 Dimple position (``hold_dimple``): on a continuous sphere a single dimple may sit anywhere
 (a neutral mode); on the icosphere it feels a weak lattice potential and drifts along it
 (measured: 3 edges in 150 Newton iterations at 10,242 vertices, fvk 6.06e4, each iteration
@@ -50,6 +57,7 @@ class NewtonSettings:
     escape_every: int = 10       # eigenvector kick after this many regularised iterations
     max_step_edges: float = 2.0  # cap on a vertex's displacement per damped iteration (edges)
     backend: str = "auto"        # "auto" (PARDISO if installed) or "scipy"
+    check_gradient_first: bool = True  # after a full Newton step: gradient-only convergence check
 
 
 @dataclass
@@ -90,6 +98,7 @@ class NewtonSolver:
         self.eig_seconds = 0.0
         self.eig_checks = 0
         self.derivative_seconds = 0.0
+        self.gradient_checks = 0
 
     @property
     def factorizations(self) -> int:
@@ -251,36 +260,40 @@ class NewtonSolver:
         stability is the first buckling)."""
         s = self.settings
         max_iter = s.max_iter if max_iter is None else max_iter
-        self.kkt.reanalyse()  # fresh PARDISO analysis (matching) for this equilibrium's values
         model = self.model
         n = model.n_dof
-        V0 = model.volume0
         escapes = 0
         res = np.inf
         lam = 0.0
         n_neg = None
         trust = s.max_step_edges
         damped = 0  # consecutive iterations in the regularised (saddle) regime
+        # (solve, n_negative) of the factorisation behind a full Newton step just taken from a
+        # stable iterate: its end point is first checked with the gradient alone (a third of
+        # the derivatives' cost, no factorisation). At the quadratic rate that step is ~1e-4
+        # edge, so the inertia found one step earlier is the converged state's (module doc).
+        behind = None
         for it in range(1, max_iter + 1):
+            if behind is not None:
+                solve_b, n_neg_b = behind
+                behind = None
+                t0 = time.perf_counter()
+                E, gE, V, gV1, _, _ = model.derivatives(x, hessian=False)
+                self.derivative_seconds += time.perf_counter() - t0
+                self.gradient_checks += 1
+                gV, c, mult, r, res, hold_force, pin_reaction = self._stationarity(x, gE, V, gV1, v_target)
+                k = gV.shape[1]
+                if self._converged(res, c):
+                    self.iterations += it - 1
+                    self._last = (solve_b, k, v_target, x)
+                    return Equilibrium(x, float(mult[0]), True, n_neg_b == k, n_neg_b, it - 1, escapes,
+                                       res, hold_force, pin_reaction)
             t0 = time.perf_counter()
             E, gE, V, gV1, HE, HV = model.derivatives(x)
             self.derivative_seconds += time.perf_counter() - t0
-            gV, c = self._constraints(x, V, gV1, v_target)  # gV: all constraint gradients (n, k)
+            gV, c, mult, r, res, hold_force, pin_reaction = self._stationarity(x, gE, V, gV1, v_target)
             k = gV.shape[1]
-            free = self._free_mask
-            mult = np.linalg.lstsq(gV[free], gE[free], rcond=None)[0]
             lam = float(mult[0])
-            r_all = gE - gV @ mult
-            r = self._free(r_all)
-            if k == 1:
-                res = self.residual(r_all)  # all DOFs: the gauge reactions vanish at equilibrium
-                hold_force = pin_reaction = 0.0
-            else:
-                # The dimple constraints are not rotation invariant: the pins take the torque of
-                # their reaction, a few concentrated vertex forces (reported as pin_reaction).
-                res = self.residual(r)
-                pin_reaction = self.residual(r_all - r)
-                hold_force = self.residual(gV[:, 1:] @ mult[1:])
             a_data = HE.data - lam * HV.data
             scale = float(np.abs(HE.diagonal()).mean())
             if damped and damped % 4 and res > 1e-2 and self._mu_pd:
@@ -305,7 +318,7 @@ class NewtonSolver:
                 _, n_neg_tol = self.kkt.factor(a_data, gV, s.neutral_rel * scale)
                 if n_neg_tol == k:
                     n_neg = k
-            converged = res < s.gtol and abs(c[0]) < s.vtol * V0 and np.all(np.abs(c[1:]) < s.vtol)
+            converged = self._converged(res, c)
             if n_neg is None and converged:
                 # No inertia from the fallback: probe the lowest tangent-space eigenvalue.
                 w, v = self._lowest(x, a_data, gV, rng, self._tangent_preconditioner(a_data, gV, scale))
@@ -351,6 +364,8 @@ class NewtonSolver:
                 break
             if not saddle and res < 1e-2:
                 x = x + d  # local Newton regime: full steps, quadratic convergence
+                if n_neg is not None and self.settings.check_gradient_first:
+                    behind = (solve, n_neg)
                 continue
             # Positive on the tangent space: the Newton step is a descent direction; only a
             # generous cap (8 edges) and backtracking. Saddles: trust-radius steps.
@@ -366,6 +381,26 @@ class NewtonSolver:
             x = x_new
         self.iterations += it
         return Equilibrium(x, lam, False, None, n_neg, it, escapes, res, hold_force, pin_reaction)
+
+    def _stationarity(self, x, gE, V, gV1, v_target):
+        """Constraint gradients G (n, k) and values c, multipliers (lstsq on the free DOFs),
+        the free residual r, its measure res, and the dimple hold's and pins' reactions."""
+        gV, c = self._constraints(x, V, gV1, v_target)
+        free = self._free_mask
+        mult = np.linalg.lstsq(gV[free], gE[free], rcond=None)[0]
+        r_all = gE - gV @ mult
+        r = self._free(r_all)
+        if gV.shape[1] == 1:
+            # All DOFs: the gauge reactions vanish at equilibrium.
+            return gV, c, mult, r, self.residual(r_all), 0.0, 0.0
+        # The dimple constraints are not rotation invariant: the pins take the torque of their
+        # reaction, a few concentrated vertex forces (reported as pin_reaction).
+        return (gV, c, mult, r, self.residual(r), self.residual(gV[:, 1:] @ mult[1:]),
+                self.residual(r_all - r))
+
+    def _converged(self, res, c) -> bool:
+        s = self.settings
+        return bool(res < s.gtol and abs(c[0]) < s.vtol * self.model.volume0 and np.all(np.abs(c[1:]) < s.vtol))
 
     def _damped_step(self, x, d, v_target, trust):
         """Backtracking line search on the energy at imposed volume, with a trust radius on

@@ -134,6 +134,7 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
             s["counters"] = dict(newton_iterations=solver.iterations, factorizations=solver.factorizations,
                                  analyses=solver.analyses,
                                  factor_seconds=solver.factor_seconds, derivative_seconds=solver.derivative_seconds,
+                                 gradient_checks=solver.gradient_checks,
                                  escapes=solver.escapes, eigen_checks=solver.eig_checks,
                                  eigen_seconds=solver.eig_seconds)
         return s

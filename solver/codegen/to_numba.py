@@ -2,6 +2,8 @@
 
 Run:  python solver/codegen/to_numba.py solver/energy/_midedge_generated.py > solver/energy/_midedge_numba.py
 Same expressions, one element at a time: no 1000 temporary arrays, ~20x faster.
+A second kernel drops the Hessian assignments (gradient only: the temporaries only the
+Hessian needs are dead code, which LLVM removes), for the convergence checks of newton.py.
 """
 
 import re
@@ -34,6 +36,15 @@ def main(path):
     out.write("def _kernel(X, s, g, h):\n")
     out.write("    for e in range(X.shape[0]):\n")
     out.write("\n".join(body) + "\n\n\n")
+    out.write("@numba.njit(cache=True, nogil=True)\n")
+    out.write("def _kernel_grad(X, s, g):\n")
+    out.write("    for e in range(X.shape[0]):\n")
+    out.write("\n".join(b for b in body if not b.lstrip().startswith("h[")) + "\n\n\n")
+    out.write("def midedge_s_gradient(X):\n")
+    out.write('    """X: (n, 12) = [x, p, q, y]. Returns s (n,), grad (n, 12)."""\n')
+    out.write("    X = np.ascontiguousarray(X, dtype=np.float64)\n")
+    out.write("    s = np.empty(X.shape[0])\n    g = np.empty((X.shape[0], 12))\n")
+    out.write("    _kernel_grad(X, s, g)\n    return s, g\n\n\n")
     out.write("def midedge_s_derivatives(X):\n")
     out.write('    """X: (n, 12) = [x, p, q, y]. Returns s (n,), grad (n, 12), hess (n, 12, 12)."""\n')
     out.write("    X = np.ascontiguousarray(X, dtype=np.float64)\n")

@@ -89,3 +89,27 @@ def test_cotangent_form_curvature_on_sphere():
     A, c = cotan.mixed_areas_and_curvature(m.geometry.x0, m.geometry.faces)
     assert np.abs(c - 2.0).max() < 1e-3
     assert A.sum() == pytest.approx(4 * np.pi, rel=2e-3)
+
+
+@pytest.mark.skipif(not bending.HAVE_NUMBA, reason="numba kernels only")
+def test_gradient_kernel_and_threaded_chunks_match_the_serial_kernel(monkeypatch):
+    """The Hessian-free midedge kernel gives the full kernel's s and gradient, and cutting the
+    hinges into per-thread chunks (here forced to 3) changes no bit of s, gradient or Hessian."""
+    from shellinfer.solver.energy._midedge_numba import _kernel
+
+    m = build_model(Material(fvk=2.0e4, poisson=0.3), 2562)
+    X = np.ascontiguousarray(bending._stacked(_deformed(m, seed=4), m.geometry.stencil))
+    n = len(X)
+    s, g, h = np.empty(n), np.empty((n, 12)), np.empty((n, 12, 12))
+    _kernel(X, s, g, h)
+    monkeypatch.setattr(bending.numba, "get_num_threads", lambda: 3)
+    s2, g2, h2 = bending.midedge_s_derivatives(X)
+    s3, g3 = bending.midedge_s_gradient(X)
+    assert np.array_equal(s, s2) and np.array_equal(g, g2) and np.array_equal(h, h2)
+    assert np.allclose(s3, s, rtol=1e-14, atol=1e-15) and np.allclose(g3, g, rtol=1e-12, atol=1e-13)
+    # The face assembly, chunked the same way, equals the serial one.
+    x = _deformed(m, seed=5)
+    E1, g1, H1 = bending.energy_grad_hess(x, m.geometry.stencil, m.s0, m.K_bend)
+    monkeypatch.setattr(bending.numba, "get_num_threads", lambda: 1)
+    E0, g0, H0 = bending.energy_grad_hess(x, m.geometry.stencil, m.s0, m.K_bend)
+    assert E1 == E0 and np.array_equal(g1, g0) and np.array_equal(H1, H0)

@@ -94,3 +94,32 @@ def test_scipy_fallback_agrees_with_pardiso():
     if HAVE_PARDISO:
         eq_p = NewtonSolver(model).solve(model.geometry.x0, v_t, rng)
         assert eq_p.lam == pytest.approx(eq_s.lam, rel=1e-8)
+
+
+def test_gradient_first_check_finds_the_same_equilibrium():
+    """Ending an equilibrium on a gradient-only check (the inertia of the factorisation behind
+    the last full Newton step) gives the same state, multiplier and stability as refactorising
+    there, with one factorisation fewer per equilibrium."""
+    from shellinfer.solver.newton import NewtonSettings
+
+    mat = Material(9330, 0.5)
+    model = build_model(mat, 642)
+    out = {}
+    for check in (True, False):
+        solver = NewtonSolver(model, NewtonSettings(check_gradient_first=check))
+        rng = np.random.default_rng(0)
+        x, eqs = model.geometry.x0, []
+        for dv in (0.004, 0.008, 0.012):
+            v_t = model.volume0 * (1 - dv)
+            x0 = solver.tangent_predictor(x, v_t) if eqs else x
+            eq = solver.solve(solver.project(x if x0 is None else x0, v_t), v_t, rng)
+            assert eq.converged and eq.stable
+            x = eq.x
+            eqs.append(eq)
+        out[check] = (eqs, solver.factorizations, solver.gradient_checks)
+    (new, f_new, checks), (old, f_old, none) = out[True], out[False]
+    assert checks >= 3 and none == 0 and f_new <= f_old - 3
+    for a, b in zip(new, old):
+        assert a.lam == pytest.approx(b.lam, rel=1e-7)
+        assert np.abs(a.x - b.x).max() < 1e-7
+        assert a.n_negative == b.n_negative and a.residual < 1e-6
