@@ -4,7 +4,7 @@
                                       [--bending koiter|cotangent|cotangent-perp] [--out DIR]
 
 Prints wall time, time per equilibrium, Newton iterations, factorisations and their time,
-derivative time and peak memory (max RSS). Target (issue 2): <= 60 s and <= 2 GB at 10,242
+derivative time, the rest, the three costliest equilibria and peak memory (max RSS). Target (issue 2): <= 60 s and <= 2 GB at 10,242
 vertices on 2 cores; <= 5 min at 40,962. Surface Evolver on the same problem: ~18 s per
 pre-buckling equilibrium at 10,242 vertices (NOTES.md).
 """
@@ -55,6 +55,13 @@ def main():
         "buckle1_pressure_over_landau": s["buckle1_pressure_over_landau"],
         "buckle2_dv_over_v": s["buckle2_dv_over_v"], "folds_deflated": s["folds_deflated"],
     }
+    out["other_s"] = round(wall - c["factor_seconds"] - c["derivative_seconds"], 1)
+    # The costliest equilibria (a reorganisation of the folds can take a fifth of a run).
+    tr = res.trajectory
+    per = tr["wall_seconds"].diff().fillna(tr["wall_seconds"].iloc[0])
+    top = per.sort_values(ascending=False).index[:3]
+    out["slowest_equilibria"] = "; ".join(
+        f"dV/V {tr.dv_over_v[i]:.4f}: {per[i]:.1f} s, {int(tr.newton_iterations[i])} its" for i in top)
     for k, v in out.items():
         print(f"{k:>30}: {v}")
     print(json.dumps(out))
