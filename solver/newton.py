@@ -12,11 +12,14 @@ force density max_i |r_i| / A_i < gtol * DeltaP_Landau and |V - V_t| < vtol V_0.
 unconverged state is reported as such, never recorded as an equilibrium.
 
 Gradient-first check (solver 0.6.0): after a full Newton step from a stable iterate (the
-local regime, residual < 1e-2 DeltaP_Landau) the new point is first tested with the
-gradient alone; if it meets the tolerance it is returned with the inertia of the
-factorisation behind that step, and that factorisation also serves the next tangent
-predictor. Until 0.5.2 every equilibrium ended with one more Hessian and factorisation
-only to re-read the inertia at a point one ~1e-4-edge step away.
+local regime, residual < 1e-2 DeltaP_Landau) that moved no vertex by more than
+``gradient_first_max_step`` (0.05 edge), the new point is first tested with the gradient
+alone; if it meets the tolerance it is returned with the inertia of the factorisation
+behind that step (an eigenvalue would have to cross zero within that short step to make
+it wrong), and that factorisation also serves the next tangent predictor (to first order
+in that step). Not on the spherical branch (``stop_on_saddle``), whose loss of stability
+is the first buckling. Until 0.5.2 every equilibrium ended with one more Hessian and
+factorisation only to re-read the inertia.
 
 Dimple position (``hold_dimple``): on a continuous sphere a single dimple may sit anywhere
 (a neutral mode); on the icosphere it feels a weak lattice potential and drifts along it
@@ -57,7 +60,8 @@ class NewtonSettings:
     escape_every: int = 10       # eigenvector kick after this many regularised iterations
     max_step_edges: float = 2.0  # cap on a vertex's displacement per damped iteration (edges)
     backend: str = "auto"        # "auto" (PARDISO if installed) or "scipy"
-    check_gradient_first: bool = True  # after a full Newton step: gradient-only convergence check
+    check_gradient_first: bool = True  # after a short full Newton step: gradient-only convergence check
+    gradient_first_max_step: float = 0.05  # (edges) longest vertex move of that step
 
 
 @dataclass
@@ -268,10 +272,9 @@ class NewtonSolver:
         n_neg = None
         trust = s.max_step_edges
         damped = 0  # consecutive iterations in the regularised (saddle) regime
-        # (solve, n_negative) of the factorisation behind a full Newton step just taken from a
-        # stable iterate: its end point is first checked with the gradient alone (a third of
-        # the derivatives' cost, no factorisation). At the quadratic rate that step is ~1e-4
-        # edge, so the inertia found one step earlier is the converged state's (module doc).
+        # (solve, n_negative) of the factorisation behind a short full Newton step just taken
+        # from a stable iterate: its end point is first checked with the gradient alone (a
+        # fraction of the derivatives' cost, no factorisation), keeping that inertia (module doc).
         behind = None
         for it in range(1, max_iter + 1):
             if behind is not None:
@@ -364,7 +367,11 @@ class NewtonSolver:
                 break
             if not saddle and res < 1e-2:
                 x = x + d  # local Newton regime: full steps, quadratic convergence
-                if n_neg is not None and self.settings.check_gradient_first:
+                # Not on the spherical branch (its loss of stability is the first buckling, read
+                # exactly where it happens), and only after a short step: the inertia must be the
+                # new point's too.
+                if (n_neg is not None and s.check_gradient_first and not stop_on_saddle
+                        and np.linalg.norm(d, axis=1).max() < s.gradient_first_max_step * self.h):
                     behind = (solve, n_neg)
                 continue
             # Positive on the tangent space: the Newton step is a descent direction; only a

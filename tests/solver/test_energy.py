@@ -107,9 +107,15 @@ def test_gradient_kernel_and_threaded_chunks_match_the_serial_kernel(monkeypatch
     s3, g3 = bending.midedge_s_gradient(X)
     assert np.array_equal(s, s2) and np.array_equal(g, g2) and np.array_equal(h, h2)
     assert np.allclose(s3, s, rtol=1e-14, atol=1e-15) and np.allclose(g3, g, rtol=1e-12, atol=1e-13)
-    # The face assembly, chunked the same way, equals the serial one.
+    # The face assembly (gs, hs cut at 3 rows per face), chunked the same way, equals the
+    # serial one; it needs >= 8192 faces to split. The gradient-only path gives its gradient.
+    monkeypatch.setattr(bending.numba, "get_num_threads", lambda: 3)
+    m = build_model(Material(fvk=2.0e4, poisson=0.3), 10242)
     x = _deformed(m, seed=5)
     E1, g1, H1 = bending.energy_grad_hess(x, m.geometry.stencil, m.s0, m.K_bend)
     monkeypatch.setattr(bending.numba, "get_num_threads", lambda: 1)
     E0, g0, H0 = bending.energy_grad_hess(x, m.geometry.stencil, m.s0, m.K_bend)
     assert E1 == E0 and np.array_equal(g1, g0) and np.array_equal(H1, H0)
+    Eg, gg, Hg = bending.energy_grad_hess(x, m.geometry.stencil, m.s0, m.K_bend, hessian=False)
+    assert Hg is None and Eg == pytest.approx(E0, rel=1e-14)
+    assert np.abs(gg - g0).max() < 1e-12 * np.abs(g0).max()

@@ -96,6 +96,8 @@ def test_scipy_fallback_agrees_with_pardiso():
         assert eq_p.lam == pytest.approx(eq_s.lam, rel=1e-8)
 
 
+@pytest.mark.skipif(not __import__("shellinfer.solver.linalg", fromlist=["HAVE_PARDISO"]).HAVE_PARDISO,
+                    reason="the check keeps PARDISO's inertia; without it stability is probed by LOBPCG")
 def test_gradient_first_check_finds_the_same_equilibrium():
     """Ending an equilibrium on a gradient-only check (the inertia of the factorisation behind
     the last full Newton step) gives the same state, multiplier and stability as refactorising
@@ -112,6 +114,7 @@ def test_gradient_first_check_finds_the_same_equilibrium():
         for dv in (0.004, 0.008, 0.012):
             v_t = model.volume0 * (1 - dv)
             x0 = solver.tangent_predictor(x, v_t) if eqs else x
+            assert x0 is not None  # the factorisation behind the last step serves the predictor
             eq = solver.solve(solver.project(x if x0 is None else x0, v_t), v_t, rng)
             assert eq.converged and eq.stable
             x = eq.x
