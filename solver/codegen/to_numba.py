@@ -4,6 +4,7 @@ Run:  python solver/codegen/to_numba.py solver/energy/_midedge_generated.py > so
 Same expressions, one element at a time: no 1000 temporary arrays, ~20x faster.
 A second kernel drops the Hessian assignments (gradient only: the temporaries only the
 Hessian needs are dead code, which LLVM removes), for the convergence checks of newton.py.
+Only the kernels are emitted; energy/bending.py allocates their outputs and runs them in chunks.
 """
 
 import re
@@ -39,18 +40,8 @@ def main(path):
     out.write("@numba.njit(cache=True, nogil=True)\n")
     out.write("def _kernel_grad(X, s, g):\n")
     out.write("    for e in range(X.shape[0]):\n")
-    out.write("\n".join(b for b in body if not b.lstrip().startswith("h[")) + "\n\n\n")
-    out.write("def midedge_s_gradient(X):\n")
-    out.write('    """X: (n, 12) = [x, p, q, y]. Returns s (n,), grad (n, 12)."""\n')
-    out.write("    X = np.ascontiguousarray(X, dtype=np.float64)\n")
-    out.write("    s = np.empty(X.shape[0])\n    g = np.empty((X.shape[0], 12))\n")
-    out.write("    _kernel_grad(X, s, g)\n    return s, g\n\n\n")
-    out.write("def midedge_s_derivatives(X):\n")
-    out.write('    """X: (n, 12) = [x, p, q, y]. Returns s (n,), grad (n, 12), hess (n, 12, 12)."""\n')
-    out.write("    X = np.ascontiguousarray(X, dtype=np.float64)\n")
-    out.write("    n = X.shape[0]\n")
-    out.write("    s = np.empty(n)\n    g = np.empty((n, 12))\n    h = np.empty((n, 12, 12))\n")
-    out.write("    _kernel(X, s, g, h)\n    return s, g, h\n")
+    # The Python wrappers (allocation, threading over chunks) live in energy/bending.py.
+    out.write("\n".join(b for b in body if not b.lstrip().startswith("h[")) + "\n")
 
 
 if __name__ == "__main__":

@@ -1911,23 +1911,3 @@ def _kernel_grad(X, s, g):
         g[e, 9] = t95*(-t248*t249 - t256)
         g[e, 10] = t95*(-t249*t266 - t271)
         g[e, 11] = t95*(-t249*t279 - t283)
-
-
-def midedge_s_gradient(X):
-    """X: (n, 12) = [x, p, q, y]. Returns s (n,), grad (n, 12)."""
-    X = np.ascontiguousarray(X, dtype=np.float64)
-    s = np.empty(X.shape[0])
-    g = np.empty((X.shape[0], 12))
-    _kernel_grad(X, s, g)
-    return s, g
-
-
-def midedge_s_derivatives(X):
-    """X: (n, 12) = [x, p, q, y]. Returns s (n,), grad (n, 12), hess (n, 12, 12)."""
-    X = np.ascontiguousarray(X, dtype=np.float64)
-    n = X.shape[0]
-    s = np.empty(n)
-    g = np.empty((n, 12))
-    h = np.empty((n, 12, 12))
-    _kernel(X, s, g, h)
-    return s, g, h

@@ -161,10 +161,8 @@ if HAVE_NUMBA:
 def energy_grad_hess(x, stencil, s0, K, *, hessian=True):
     """(E, local gradient (F, 18), local Hessian (F, 18, 18) or None) over the 6-vertex stencil."""
     F = len(stencil)
-    if hessian:
-        s, gs, hs = midedge_s_derivatives(_stacked(x, stencil))
-    else:
-        s, gs = midedge_s_gradient(_stacked(x, stencil))
+    X = _stacked(x, stencil)
+    s, gs, hs = midedge_s_derivatives(X) if hessian else (*midedge_s_gradient(X), None)
     ds = s.reshape(F, 3) - s0
     sigma = np.einsum("fab,fb->fa", K, ds)
     E = 0.5 * float(np.einsum("fa,fa->", ds, sigma))
