@@ -79,7 +79,9 @@ def run_sweep(specs, store, *, run_fn=None, workers=None, dask=None, threads_per
     specs : sequence of RunSpec
     store : RunStore
     run_fn : callable(RunSpec) -> RunOutput, picklable (module level). Default: the forward solver
-        (:func:`shellinfer.tables.runner.solver_run`). Tests inject a cheap function here.
+        (:func:`shellinfer.tables.runner.solver_run`), which checkpoints a running deflation under
+        ``<store>/inflight/<run_id>/`` (local executors; on Dask, in the worker's temporary
+        directory) and resumes from there after a kill. Tests inject a cheap function here.
     workers : local worker processes (default: all cores); 1 runs in this process.
     dask : a scheduler address (``tcp://host:8786``) or a ``distributed.Client``; overrides ``workers``.
     threads_per_run : BLAS/OpenMP threads per local worker process.
@@ -88,7 +90,13 @@ def run_sweep(specs, store, *, run_fn=None, workers=None, dask=None, threads_per
     from .errors import InputError
 
     if run_fn is None:
-        from .tables.runner import solver_run as run_fn
+        from functools import partial
+
+        from .tables.runner import solver_run
+
+        # Local runs checkpoint beside the store (it survives a reboot, travels with the store);
+        # Dask workers share no file system with us, so theirs stay worker-local.
+        run_fn = solver_run if dask is not None else partial(solver_run, checkpoint_root=store.inflight_dir)
     start = time.perf_counter()
     store.runs_dir.mkdir(parents=True, exist_ok=True)
     n_tmp = store.clean_temporaries()
@@ -112,6 +120,7 @@ def run_sweep(specs, store, *, run_fn=None, workers=None, dask=None, threads_per
     def _store(spec, result):
         output, wall, host = result
         store.write(spec, output, wall_seconds=wall, host=host)
+        store.clear_inflight(spec)
         computed.append(spec.run_id)
         walls[spec.run_id] = wall
         log.info("run %s finished in %.1f s (%d/%d)", spec.run_id, wall, len(computed) + len(failed), len(todo))

@@ -20,6 +20,7 @@ import numpy as np
 
 from .material import Material
 from .model import ShellModel
+from .checkpoint import DeflationCheckpoint, check_fingerprint, run_fingerprint
 from .newton import NewtonSettings, NewtonSolver
 from .observe import observe_shape
 from .energy import bending
@@ -144,22 +145,20 @@ def mirror_buckled(model: ShellModel, v_target: float, axis: np.ndarray) -> np.n
 
 
 def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings(), *,
-            on_equilibrium=None, t_start=None):
+            on_equilibrium=None, t_start=None, on_checkpoint=None, resume: DeflationCheckpoint | None = None):
     """Run the deflation. ``on_equilibrium(record, x)`` is called after every equilibrium
-    (for incremental writing and progress). Returns (records, stop_reason)."""
-    t_start = time.perf_counter() if t_start is None else t_start
+    (for incremental writing and progress); ``on_checkpoint(checkpoint)`` after it with the
+    loop's whole state (checkpoint.py; the caller decides what to save). ``resume``: continue
+    from such a checkpoint instead of starting at the rest sphere (CheckpointError if it was
+    written for another run). Returns (records, stop_reason, solver)."""
+    if t_start is None:
+        t_start = time.perf_counter() - (resume.elapsed_seconds if resume is not None else 0.0)
     mat: Material = model.material
     rng = np.random.default_rng(settings.seed)
     solver = NewtonSolver(model, settings.newton)
-    h = model.geometry.mean_edge_length
-    x = perturb(model.geometry.x0, settings.perturbation * h, rng)
     V0 = model.volume0
-    eq = solver.solve(x, V0, rng)
-    if not eq.converged:
-        return [], "initial state did not converge"
-    records = []
-    xs = [eq.x]
-    dvs = [0.0]
+    fingerprint = run_fingerprint(model, settings) if (on_checkpoint is not None or resume is not None) else None
+    resumes = ()
 
     def record(step, dv, eq, event=""):
         et = model.energy_terms(eq.x)
@@ -179,14 +178,50 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             on_equilibrium(rec, eq.x)
         return rec
 
-    record(0, 0.0, eq)
-    buckle_axis = rng.standard_normal(3)
-    buckle_axis /= np.linalg.norm(buckle_axis)
+    def checkpoint():
+        if on_checkpoint is None:
+            return
+        on_checkpoint(DeflationCheckpoint(
+            fingerprint=fingerprint, records=tuple(records), x_last=xs[-1], x_prev=xs[-2] if len(xs) > 1 else None,
+            dvs=tuple(dvs), step=step, k=k, pending_probes=tuple(pending_probes),
+            rng_state=rng.bit_generator.state, buckle_axis=buckle_axis, hold=solver.hold_state(),
+            mu_pd=solver._mu_pd, predictor=solver.has_predictor_at(xs[-1]), counters=solver.counters(),
+            elapsed_seconds=time.perf_counter() - t_start, resumes=resumes))
+
+    if resume is None:
+        h = model.geometry.mean_edge_length
+        x = perturb(model.geometry.x0, settings.perturbation * h, rng)
+        eq = solver.solve(x, V0, rng)
+        if not eq.converged:
+            return [], "initial state did not converge", solver
+        records = []
+        xs = [eq.x]
+        dvs = [0.0]
+        record(0, 0.0, eq)
+        buckle_axis = rng.standard_normal(3)
+        buckle_axis /= np.linalg.norm(buckle_axis)
+        step = settings.step_initial
+        k = 0
+        pending_probes = sorted(settings.fold_probe_dv)
+    else:
+        check_fingerprint(resume, fingerprint)
+        records = list(resume.records)
+        xs = [resume.x_last] if resume.x_prev is None else [resume.x_prev, resume.x_last]
+        dvs = list(resume.dvs)
+        step, k = resume.step, resume.k
+        pending_probes = list(resume.pending_probes)
+        buckle_axis = np.asarray(resume.buckle_axis, float)
+        rng.bit_generator.state = resume.rng_state
+        solver.restore_counters(resume.counters)
+        solver.restore_hold_state(resume.hold)
+        solver._mu_pd = resume.mu_pd
+        resumes = tuple(resume.resumes) + (dict(step=k, dv_over_v=dvs[-1], elapsed_seconds=resume.elapsed_seconds),)
+        if resume.predictor:
+            solver.refactor(xs[-1], V0 * (1.0 - dvs[-1]))
+        log.info("resuming at step %d, dV/V %.4f (%d equilibria recorded)", k, dvs[-1], len(records))
+    checkpoint()
     b1 = mat.buckle1_dv_theory
-    step = settings.step_initial
-    k = 0
     stop = "reached dv_max"
-    pending_probes = sorted(settings.fold_probe_dv)
     while dvs[-1] < settings.dv_max - 1e-12:
         dv_prev = dvs[-1]
         limit = settings.step_max
@@ -254,6 +289,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             step = max(settings.step_min, 0.6 * step)
         elif eq.iterations <= 15:
             step = min(settings.step_max, 1.5 * step)
+        checkpoint()
     return records, stop, solver
 
 

@@ -89,7 +89,7 @@ class NewtonSolver:
         self.pinned = gauge_dofs(g.x0)
         self._kkts = {1: KKTSolver(BorderedPattern(model.hess_indptr, model.hess_indices, self.pinned), settings.backend)}
         self.kkt = self._kkts[1]
-        self.hold = None       # (C (n, 2), targets (2,)) of the dimple-position constraints
+        self.hold = None       # (C (n, 2), targets (2,), axis (3,)) of the dimple-position constraints
         self._last = None      # (solve, k, V_t, x) of the last converged equilibrium (tangent predictor)
         self.dof_area = np.repeat(g.vertex_areas(), 3)
         self._free_mask = np.ones(g.n_dof, dtype=bool)
@@ -103,18 +103,39 @@ class NewtonSolver:
         self.eig_checks = 0
         self.derivative_seconds = 0.0
         self.gradient_checks = 0
+        # Work done before a resumed run's checkpoint (``restore_counters``).
+        self._prior = dict(factorizations=0, analyses=0, factor_seconds=0.0)
 
     @property
     def factorizations(self) -> int:
-        return sum(k.factorizations for k in self._kkts.values())
+        return self._prior["factorizations"] + sum(k.factorizations for k in self._kkts.values())
 
     @property
     def analyses(self) -> int:
-        return sum(k.analyses for k in self._kkts.values())
+        return self._prior["analyses"] + sum(k.analyses for k in self._kkts.values())
 
     @property
     def factor_seconds(self) -> float:
-        return sum(k.seconds for k in self._kkts.values())
+        return self._prior["factor_seconds"] + sum(k.seconds for k in self._kkts.values())
+
+    _COUNTERS = ("iterations", "escapes", "eig_seconds", "eig_checks", "derivative_seconds", "gradient_checks")
+
+    def counters(self) -> dict:
+        """Work counters (for the summary and the benchmark), including a resumed run's prior work."""
+        out = {name: getattr(self, name) for name in self._COUNTERS}
+        out.update(factorizations=self.factorizations, analyses=self.analyses, factor_seconds=self.factor_seconds)
+        return out
+
+    def restore_counters(self, counters: dict):
+        """Start from the counters of a checkpoint (a resumed run reports its whole work)."""
+        for name in self._COUNTERS:
+            setattr(self, name, type(getattr(self, name))(counters.get(name, 0)))
+        for k in self._kkts.values():
+            k.factorizations = k.analyses = 0
+            k.seconds = 0.0
+        self._prior = dict(factorizations=int(counters.get("factorizations", 0)),
+                           analyses=int(counters.get("analyses", 0)),
+                           factor_seconds=float(counters.get("factor_seconds", 0.0)))
 
     @property
     def n_constraints(self) -> int:
@@ -122,6 +143,23 @@ class NewtonSolver:
 
     def hold_dimple(self, x: np.ndarray, axis: np.ndarray):
         """Fix the dimple's position in the material frame at its value in x (module doc)."""
+        C = self._hold_columns(axis)
+        self._set_hold((C, C.T @ x.ravel(), np.array(axis, dtype=float)))
+
+    def hold_state(self):
+        """(axis, targets) of the current hold, or None: what a checkpoint needs to rebuild it."""
+        return None if self.hold is None else (self.hold[2].copy(), self.hold[1].copy())
+
+    def restore_hold_state(self, state):
+        """Reinstate a hold from ``hold_state()`` (the columns are recomputed from the axis)."""
+        if state is None:
+            self._set_hold(None)
+            return
+        axis, targets = (np.asarray(a, dtype=float) for a in state)
+        self._set_hold((self._hold_columns(axis), targets, axis))
+
+    def _hold_columns(self, axis: np.ndarray) -> np.ndarray:
+        """C (n, 2): the gradients of the two dimple-position constraints for this axis."""
         g = self.model.geometry
         x0, A = g.x0, g.vertex_areas()
         _, e1, e2 = axis_frame(axis)
@@ -130,11 +168,10 @@ class NewtonSolver:
             w = A * (x0 @ e)
             m = (w[:, None] * x0).sum(0) / A.sum()  # the centroid term, translation invariance
             cols.append((w[:, None] * x0 - A[:, None] * m[None, :]).ravel())
-        C = np.column_stack(cols)
         if 3 not in self._kkts:
             self._kkts[3] = KKTSolver(BorderedPattern(self.model.hess_indptr, self.model.hess_indices, self.pinned, k=3),
                                       self.settings.backend)
-        self._set_hold((C, C.T @ x.ravel()))
+        return np.column_stack(cols)
 
     def restore_hold(self, hold):
         """Reinstate a constraint set saved from ``self.hold`` (None: no hold)."""
@@ -157,7 +194,7 @@ class NewtonSolver:
         """Gradients G (n, k) and values c (k,) of the constraints at x."""
         if self.hold is None:
             return gV[:, None], np.array([V - v_target])
-        C, t = self.hold
+        C, t, _ = self.hold
         return np.column_stack([gV, C]), np.concatenate([[V - v_target], C.T @ x.ravel() - t])
 
     def project(self, x: np.ndarray, v_target: float, iterations: int = 3) -> np.ndarray:
@@ -170,6 +207,20 @@ class NewtonSolver:
             G, c = self._constraints(x, V, gV, v_target)
             x = x - (G @ np.linalg.solve(G.T @ G, c)).reshape(x.shape)
         return x
+
+    def has_predictor_at(self, x: np.ndarray) -> bool:
+        """Whether the tangent predictor holds a factorisation made at x (same constraint set)."""
+        return (self._last is not None and self._last[1] == self.n_constraints
+                and self._last[3].shape == x.shape and np.array_equal(self._last[3], x))
+
+    def refactor(self, x: np.ndarray, v_target: float):
+        """Factorise the bordered Hessian at the equilibrium x (volume ``v_target``) for the tangent
+        predictor: a resumed run rebuilds what the interrupted one held in memory. The multiplier
+        is re-read from x's own gradient (the least-squares one of ``_stationarity``)."""
+        E, gE, V, gV1, HE, HV = self.model.derivatives(x)
+        gV, c, mult, *_ = self._stationarity(x, gE, V, gV1, v_target)
+        solve, _ = self.kkt.factor(HE.data - float(mult[0]) * HV.data, gV, 0.0)
+        self._last = (solve, gV.shape[1], v_target, x)
 
     def tangent_predictor(self, x: np.ndarray, v_new: float) -> np.ndarray | None:
         """First-order continuation from the last converged equilibrium x (at V_t) to V_t = v_new:

@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import platform
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -19,6 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from ._io import atomic_write, json_default
+from .checkpoint import CheckpointError, check_fingerprint, load_checkpoint, run_fingerprint, save_checkpoint
 from .deflate import DeflationSettings, EquilibriumRecord, deflate, transitions
 from .linalg import backend_name
 from .material import Material
@@ -39,32 +39,12 @@ class SimulationResult:
     faces: np.ndarray
 
 
-def _atomic_write(path: Path, data: bytes):
-    """Temporary file + fsync + os.replace (the solver does not import shellinfer.fileio:
-    it needs nothing from the rest of the package)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def export_mesh(path: Path, x: np.ndarray, faces: np.ndarray):
     """PLY (binary) of the current shape, via trimesh."""
     import trimesh
 
     data = trimesh.Trimesh(vertices=x, faces=faces, process=False).export(file_type="ply")
-    _atomic_write(path, data if isinstance(data, bytes) else data.encode())
+    atomic_write(path, data if isinstance(data, bytes) else data.encode())
 
 
 def versions() -> dict:
@@ -83,11 +63,18 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
              out_dir=None, progress: bool = False, mesh_dv=DEFAULT_MESH_DV,
              newton: NewtonSettings | None = None, step_max: float = 0.02,
              fold_probe_dv: tuple = (), hold_release: float | None = None,
-             bending: str = "koiter") -> SimulationResult:
+             bending: str = "koiter", resume: bool = False,
+             checkpoint_every_s: float | None = 30.0) -> SimulationResult:
     """Deflate a shell of Foppl-von Karman number ``fvk`` and Poisson ratio ``poisson``
     from DeltaV/V = 0 to ``dv_max``; see deflate.py for the protocol. ``bending``: the
     minimised bending energy, 'koiter' (midedge Koiter, default), 'cotangent' (the paper's
     vertex form) or 'cotangent-perp' (its star_perp variant; model.CotangentShellModel).
+
+    With ``out_dir``, the loop's state is saved to ``out_dir/checkpoint.npz`` after an
+    equilibrium when ``checkpoint_every_s`` seconds have passed since the last save (0: after
+    every one; None: never), and at the end or on an interrupt. ``resume=True`` continues the
+    run from that checkpoint (same model and settings; ``dv_max`` may be larger than the
+    checkpointed run's), CheckpointError if there is none or it belongs to another run.
     """
     if bending not in BENDING_FORMS:
         raise ValueError(f"bending must be one of {tuple(BENDING_FORMS)}, got {bending!r}")
@@ -99,20 +86,33 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     requested = vertices
     vertices = default_vertices(fvk) if vertices is None else vertices
     vertices = ICOSPHERE_VERTICES[icosphere_subdivisions(vertices)]
-    t0 = time.perf_counter()
+    out = Path(out_dir) if out_dir is not None else None
+    ckpt_path = out / "checkpoint.npz" if out is not None else None
+    start = None
+    if resume:
+        if ckpt_path is None:
+            raise ValueError("resume needs out_dir (the run directory holding checkpoint.npz)")
+        if not ckpt_path.exists():
+            raise CheckpointError(f"{ckpt_path}: no checkpoint to resume from")
+        start = load_checkpoint(ckpt_path)
+    t0 = time.perf_counter() - (start.elapsed_seconds if start is not None else 0.0)
     model = build_model(material, vertices, bending)
     settings = DeflationSettings(dv_max=dv_max, seed=seed, step_max=step_max, newton=newton or NewtonSettings(),
                                  fold_probe_dv=tuple(fold_probe_dv), hold_release=hold_release)
-    out = Path(out_dir) if out_dir is not None else None
-    rows = []
+    if start is not None:
+        check_fingerprint(start, run_fingerprint(model, settings))  # before anything is written
+    rows = [asdict(r) for r in start.records] if start is not None else []
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=round(dv_max * 1000), unit="‰ dV/V", desc=f"fvk={fvk:g} nu={poisson:g}", leave=True)
-    pending_mesh = sorted(v for v in mesh_dv if v <= dv_max + 1e-9)
+    done_dv = start.dvs[-1] if start is not None else -1.0
+    pending_mesh = sorted(v for v in mesh_dv if done_dv + 1e-9 < v <= dv_max + 1e-9)
     faces = model.geometry.faces
-    last_x = [model.geometry.x0]
+    last_x = [start.x_last if start is not None else model.geometry.x0]
+    latest = [None, True]  # last checkpoint handed over by deflate, and whether it is saved
+    saved_at = [-np.inf]
 
     def summary_dict(recs, stop, wall, solver):
         s = dict(
@@ -131,13 +131,25 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
         )
         s.update(transitions(recs, material) if recs else {})
         if solver is not None:
-            s["counters"] = dict(newton_iterations=solver.iterations, factorizations=solver.factorizations,
-                                 analyses=solver.analyses,
-                                 factor_seconds=solver.factor_seconds, derivative_seconds=solver.derivative_seconds,
-                                 gradient_checks=solver.gradient_checks,
-                                 escapes=solver.escapes, eigen_checks=solver.eig_checks,
-                                 eigen_seconds=solver.eig_seconds)
+            c = solver.counters()
+            s["counters"] = dict(newton_iterations=c["iterations"], factorizations=c["factorizations"],
+                                 analyses=c["analyses"], factor_seconds=c["factor_seconds"],
+                                 derivative_seconds=c["derivative_seconds"], gradient_checks=c["gradient_checks"],
+                                 escapes=c["escapes"], eigen_checks=c["eig_checks"], eigen_seconds=c["eig_seconds"])
+        # Each resume: the step, dV/V and compute time at which the run was continued (checkpoint.py).
+        s["resumes"] = list(latest[0].resumes) if latest[0] is not None else []
         return s
+
+    def on_checkpoint(c):
+        latest[0], latest[1] = c, False
+        if checkpoint_every_s is not None and time.perf_counter() - saved_at[0] >= checkpoint_every_s:
+            save_latest()
+
+    def save_latest():
+        if latest[0] is not None and not latest[1] and checkpoint_every_s is not None:
+            save_checkpoint(ckpt_path, latest[0])
+            latest[1] = True
+            saved_at[0] = time.perf_counter()
 
     def on_eq(rec, x):
         rows.append(asdict(rec))
@@ -147,7 +159,7 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
             bar.set_postfix(state=rec.state, W=rec.folds, P=f"{rec.pressure_over_landau:.3f}")
             bar.refresh()
         if out is not None:
-            _atomic_write(out / "trajectory.csv", pd.DataFrame(rows).to_csv(index=False).encode())
+            atomic_write(out / "trajectory.csv", pd.DataFrame(rows).to_csv(index=False).encode())
             while pending_mesh and rec.dv_over_v >= pending_mesh[0] - 1e-9:
                 export_mesh(out / "meshes" / f"step{rec.step:04d}_dv{rec.dv_over_v:.3f}.ply", x, faces)
                 pending_mesh.pop(0)
@@ -156,29 +168,22 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
         out.mkdir(parents=True, exist_ok=True)
     solver = None
     try:
-        recs, stop, solver = deflate(model, settings, on_equilibrium=on_eq, t_start=t0)
+        recs, stop, solver = deflate(model, settings, on_equilibrium=on_eq, t_start=t0, resume=start,
+                                     on_checkpoint=on_checkpoint if out is not None else None)
     except KeyboardInterrupt:
         recs, stop = None, "interrupted"
     finally:
         if bar is not None:
             bar.close()
+        if out is not None:
+            save_latest()  # the last equilibrium's state, also on an interrupt
     recs = [EquilibriumRecord(**r) for r in rows]
     wall = time.perf_counter() - t0
     summary = summary_dict(recs, stop, wall, solver)
     if out is not None:
         if recs:
             export_mesh(out / "meshes" / f"final_step{recs[-1].step:04d}_dv{recs[-1].dv_over_v:.3f}.ply", last_x[0], faces)
-        _atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=_json_default).encode())
+        atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=json_default).encode())
     if stop == "interrupted":
         raise KeyboardInterrupt
     return SimulationResult(pd.DataFrame(rows), summary, last_x[0], faces)
-
-
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.bool_):
-        return bool(o)
-    if isinstance(o, tuple):
-        return list(o)
-    raise TypeError(type(o))

@@ -17,7 +17,8 @@ def register(subparsers):
         "simulate", help="deflate a triangulated elastic shell at imposed volume",
         description="Deflate a spherical shell of Foppl-von Karman number G and Poisson ratio NU from "
                     "DeltaV/V = 0 to DV-MAX, equilibrium after equilibrium (Quilliet 2012). Writes "
-                    "DIR/trajectory.csv, DIR/summary.json and PLY meshes under DIR/meshes/.")
+                    "DIR/trajectory.csv, DIR/summary.json, PLY meshes under DIR/meshes/ and "
+                    "DIR/checkpoint.npz (for --resume).")
     p.add_argument("--fvk", type=float, required=True, metavar="G", help="Foppl-von Karman number Y2D R^2 / kappa")
     p.add_argument("--poisson", type=float, required=True, metavar="NU", help="Poisson ratio, in (-1, 1)")
     p.add_argument("--vertices", type=int, default=None, metavar="N",
@@ -41,6 +42,10 @@ def register(subparsers):
                         "normal part only, Surface Evolver's star_perp form: has spurious mesh modes)")
     p.add_argument("--linear-solver", choices=("auto", "scipy"), default="auto",
                    help="auto: MKL PARDISO when installed (fast, with inertia), else scipy SuperLU")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in DIR from its checkpoint (DIR/checkpoint.npz, saved every "
+                        "30 s of computing and on an interrupt); the other arguments must be the "
+                        "interrupted run's, except --dv-max, which may be larger (a finished run continued deeper)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--out", required=True, metavar="DIR")
     p.set_defaults(func=run)
@@ -77,6 +82,7 @@ def run(args) -> int:
     out = _validate(args)
     from ..solver import simulate
     from ..solver.newton import NewtonSettings
+    from ..solver.checkpoint import CheckpointError
     from ..solver.simulate import DEFAULT_MESH_DV
 
     mat_note = 12 * (1 - args.poisson**2) / args.fvk
@@ -89,9 +95,12 @@ def run(args) -> int:
                        mesh_dv=tuple(args.mesh_at) if args.mesh_at is not None else DEFAULT_MESH_DV,
                        newton=NewtonSettings(backend=args.linear_solver), step_max=args.step_max,
                        fold_probe_dv=tuple(args.fold_probes), hold_release=args.hold_release,
-                       bending=args.bending)
+                       bending=args.bending, resume=args.resume)
+    except CheckpointError as exc:
+        raise InputError(f"cannot resume: {exc}") from None
     except KeyboardInterrupt:
-        sys.stderr.write(f"shellinfer: interrupted; the equilibria finished so far are in {out}/trajectory.csv\n")
+        sys.stderr.write(f"shellinfer: interrupted; the equilibria finished so far are in {out}/trajectory.csv; "
+                         f"continue with the same command and --resume\n")
         return 130
     s = res.summary
     fmt = lambda v: "none" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))  # noqa: E731

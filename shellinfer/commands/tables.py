@@ -164,5 +164,12 @@ def run_info(args) -> int:
         for fvk in fvks:
             nus = sorted({(s.poisson, s.vertices) for s in done if s.fvk == fvk})
             print(f"  fvk={fvk:.4g}: " + ", ".join(f"nu={nu:g}/{v}v" for nu, v in nus))
+        for c in store.inflight():
+            if "error" in c:
+                print(f"  in flight {c['run_id']}: unreadable checkpoint ({c['error']})")
+            else:
+                print(f"  in flight {c['run_id']}: checkpoint at dV/V {c['dv_over_v']:.4f}, {c['equilibria']} "
+                      f"equilibria, {c['elapsed_seconds'] / 60:.1f} min computed (solver {c['solver_version']}, "
+                      f"{c['resumes']} resume(s)); `tables build` continues it")
         status = 0
     return status

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import shutil
 import tempfile
 from pathlib import Path
@@ -10,26 +11,45 @@ from ..errors import TableError
 from .grid import RunSpec
 from .store import RunOutput
 
-
-def inflight_dir(spec: RunSpec) -> Path:
-    """Where a running deflation writes its trajectory as it goes (``trajectory.csv``, rewritten
-    atomically after every equilibrium): ``<tmp>/shellinfer-inflight/<run_id>/`` on the machine
-    that runs it, removed when the run has finished. For watching a long sweep; never read as data
-    (the run store is)."""
-    return Path(tempfile.gettempdir()) / "shellinfer-inflight" / spec.run_id
+log = logging.getLogger(__name__)
 
 
-def solver_run(spec: RunSpec) -> RunOutput:
-    """Deflate the shell of ``spec`` with :func:`shellinfer.solver.simulate` (one run of the table)."""
+def inflight_dir(spec: RunSpec, root=None) -> Path:
+    """Where a running deflation writes as it goes: ``trajectory.csv`` (rewritten atomically after
+    every equilibrium, for watching a long sweep; never read as data) and ``checkpoint.npz``
+    (the loop's state, saved every 30 s of computing: a killed run resumes from it). ``root``:
+    the sweep's in-flight directory (``<store>/inflight`` for local sweeps, so that a checkpoint
+    survives a reboot and can be carried to another machine with the store); default
+    ``<tmp>/shellinfer-inflight`` on the machine that runs it (Dask workers). Removed when the
+    run has finished."""
+    base = Path(root) if root is not None else Path(tempfile.gettempdir()) / "shellinfer-inflight"
+    return base / spec.run_id
+
+
+def solver_run(spec: RunSpec, checkpoint_root=None) -> RunOutput:
+    """Deflate the shell of ``spec`` with :func:`shellinfer.solver.simulate` (one run of the table),
+    continuing from the checkpoint of an interrupted attempt when there is a usable one (same
+    solver version, model and settings; otherwise it starts over, and says why)."""
     try:
         from ..solver import simulate
+        from ..solver.checkpoint import CheckpointError
     except ImportError as exc:
         raise TableError(f"the forward solver is not available ({exc}); cannot build tables") from exc
-    watch = inflight_dir(spec)
-    shutil.rmtree(watch, ignore_errors=True)  # a previous, interrupted attempt
-    try:
-        res = simulate(spec.fvk, spec.poisson, vertices=spec.vertices, dv_max=spec.dv_max, seed=spec.seed,
-                       out_dir=watch, progress=False, mesh_dv=())
-    finally:
+    watch = inflight_dir(spec, checkpoint_root)
+    kwargs = dict(vertices=spec.vertices, dv_max=spec.dv_max, seed=spec.seed, out_dir=watch, progress=False,
+                  mesh_dv=())
+    res = None
+    if (watch / "checkpoint.npz").exists():
+        try:
+            res = simulate(spec.fvk, spec.poisson, resume=True, **kwargs)
+            log.info("run %s resumed from its checkpoint", spec.run_id)
+        except CheckpointError as exc:
+            log.warning("run %s: checkpoint not usable (%s); starting over", spec.run_id, exc)
+    if res is None:
+        shutil.rmtree(watch, ignore_errors=True)  # a previous attempt without a usable checkpoint
+        res = simulate(spec.fvk, spec.poisson, **kwargs)
+    if checkpoint_root is None:
+        # Worker-local (Dask): nobody else will remove it. A sweep's own in-flight directory is
+        # removed by the sweep once the run is stored (a kill in between then loses nothing).
         shutil.rmtree(watch, ignore_errors=True)
     return RunOutput(trajectory=res.trajectory, summary=dict(res.summary))

@@ -102,6 +102,7 @@ class RunStore:
     def __init__(self, root):
         self.root = Path(root)
         self.runs_dir = self.root / "runs"
+        self.inflight_dir = self.root / "inflight"  # checkpoints of running deflations (tables.runner)
 
     def __repr__(self):
         return f"RunStore({str(self.root)!r})"
@@ -144,7 +145,9 @@ class RunStore:
                 "numpy": np.__version__,
                 "pandas": pd.__version__,
             },
-            "wall_seconds": float(wall_seconds),
+            # A resumed run's compute time is the summary's (all attempts up to the checkpoints kept),
+            # not the last attempt's alone.
+            "wall_seconds": float(summary["wall_seconds"] if summary.get("resumes") else wall_seconds),
             "host": host or platform.node(),
             "finished_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "summary": summary,
@@ -190,12 +193,39 @@ class RunStore:
         for path in self.paths(spec):
             path.unlink(missing_ok=True)
 
+    def clear_inflight(self, spec: RunSpec) -> None:
+        """Remove a stored run's in-flight directory (its checkpoint is no longer needed)."""
+        import shutil
+
+        shutil.rmtree(self.inflight_dir / spec.run_id, ignore_errors=True)
+
+    def inflight(self) -> list[dict]:
+        """Runs with a checkpoint under ``inflight/`` and not stored yet: run id, dV/V reached,
+        equilibria and compute time so far (read from the checkpoint; unreadable ones reported)."""
+        out = []
+        if not self.inflight_dir.exists():
+            return out
+        for path in sorted(self.inflight_dir.glob("*/checkpoint.npz")):
+            run_id = path.parent.name
+            if (self.runs_dir / f"{run_id}.json").exists():
+                continue
+            try:
+                from ..solver.checkpoint import load_checkpoint
+
+                c = load_checkpoint(path)
+                out.append(dict(run_id=run_id, dv_over_v=float(c.dvs[-1]), equilibria=len(c.records),
+                                elapsed_seconds=c.elapsed_seconds, solver_version=c.fingerprint.get("solver_version"),
+                                resumes=len(c.resumes)))
+            except Exception as exc:  # noqa: BLE001 - an info listing must not fail on one file
+                out.append(dict(run_id=run_id, error=str(exc)))
+        return out
+
     def clean_temporaries(self) -> int:
-        """Delete temporary files left by an interrupted sweep; returns how many."""
-        if not self.runs_dir.exists():
-            return 0
+        """Delete temporary files left by an interrupted sweep (run store and in-flight
+        checkpoints); returns how many."""
         n = 0
-        for tmp in self.runs_dir.glob(".*.tmp"):
+        for tmp in [*self.runs_dir.glob(".*.tmp"), *self.inflight_dir.glob("*/.*.tmp"),
+                    *self.inflight_dir.glob("*/meshes/.*.tmp")]:
             tmp.unlink(missing_ok=True)
             n += 1
         return n

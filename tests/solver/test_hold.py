@@ -47,7 +47,7 @@ def test_held_buckled_equilibrium():
     v_t = m.volume0 * (1 - 0.06)
     x = m.project_volume(mirror_buckled(m, v_t, axis), v_t)
     solver.hold_dimple(x, axis)
-    C, targets = solver.hold
+    C, targets, _ = solver.hold
     np.testing.assert_allclose(C.T @ solver.project(x, v_t).ravel(), targets, atol=1e-10)
     # A rigid translation leaves the constraints unchanged (translation invariant).
     np.testing.assert_allclose(C.T @ (x + np.array([0.1, -0.2, 0.05])).ravel(), targets, atol=1e-10)

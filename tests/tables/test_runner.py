@@ -18,3 +18,26 @@ def test_solver_run_tiny_mesh_leaves_no_inflight_files():
     assert out.summary["vertices"] == 42 and out.summary["seed"] == 0
     assert out.trajectory["dv_over_v"].max() <= 0.01 + 1e-12
     assert not watch.exists()
+
+
+def test_sweep_resumes_an_interrupted_run_from_its_checkpoint(tmp_path):
+    from shellinfer.solver import simulate
+    from shellinfer.sweep import run_sweep
+    from shellinfer.tables import RunStore
+
+    spec = RunSpec(fvk=1000.0, poisson=0.3, seed=0, vertices=162, dv_max=0.04)
+    store = RunStore(tmp_path / "store")
+    watch = inflight_dir(spec, store.inflight_dir)
+    # An attempt killed at dV/V 0.02: its checkpoint is what a kill leaves behind (saved
+    # every 30 s of computing and on an interrupt).
+    simulate(spec.fvk, spec.poisson, vertices=spec.vertices, dv_max=0.02, seed=spec.seed, out_dir=watch,
+             mesh_dv=(), checkpoint_every_s=0)
+    (watch / ".checkpoint.npz.x.tmp").write_bytes(b"partial")  # a write cut short
+    listed = store.inflight()
+    assert [c["run_id"] for c in listed] == [spec.run_id] and listed[0]["dv_over_v"] == 0.02
+    report = run_sweep([spec], store, workers=1)
+    assert report.computed == (spec.run_id,), report.failed
+    stored = store.read(spec)
+    assert [r["dv_over_v"] for r in stored.record["summary"]["resumes"]] == [0.02]
+    assert stored.trajectory["dv_over_v"].max() == 0.04
+    assert not watch.exists() and store.inflight() == []
