@@ -105,6 +105,8 @@ def run_sweep(specs, store, *, run_fn=None, workers=None, dask=None, threads_per
     done, corrupt, missing = plan(list(dict.fromkeys(specs)), store)
     for spec, reason in corrupt:
         store.discard(spec, reason)
+    for spec in done:
+        store.clear_inflight(spec)  # a kill between storing a run and removing its checkpoint
     todo = [spec for spec, _ in corrupt] + missing
     todo.sort(key=lambda s: (s.vertices, s.fvk, s.poisson, s.seed))  # cheap runs first
     pending = ()

@@ -3,17 +3,19 @@
 A deflation carries little from one equilibrium to the next (deflate.py): the last two
 equilibria (the secant predictor's), the step size, the pending fold probes, the seeded
 generator's state, the buckling axis, the dimple hold (its axis and targets), the shift of the
-last regularised solve, the work counters and the recorded trajectory. A checkpoint stores all
-of it; the tangent predictor's factorisation is rebuilt by one factorisation at the last
-equilibrium (``NewtonSolver.refactor``).
+last regularised solve, the saddle escapes' eigenvector guess, the work counters and the recorded
+trajectory. A checkpoint stores all of it; the tangent predictor's factorisation is rebuilt by one
+factorisation of the same matrix, at the point where the interrupted run had made it
+(``NewtonSolver.refactor``; the equilibrium itself, or the iterate one short Newton step behind it
+when the gradient-first check accepted the equilibrium, newton.py).
 
-What a resumed run is: the same protocol continued from the same state and generator, so its
-further equilibria are those of the uninterrupted run to the Newton tolerance, not bitwise (the
-uninterrupted run's predictor may use the factorisation one short Newton step behind the
-equilibrium, newton.py; the resumed one uses the equilibrium's own). The eigenvector guess of
-the saddle escapes is not stored (it only seeds an iterative eigensolver). Every resume is
-recorded (``resumes``: step, dV/V and compute time so far), and a checkpoint is refused by a
-run whose model, settings (other than ``dv_max``, which may grow) or solver version differ.
+What a resumed run is: the same protocol continued from the same state and generator (the
+eigenvector guess matters for that: the eigensolver draws fewer random numbers when it has one),
+so its further equilibria are those of the uninterrupted run to round-off of the refactorisation
+(a fresh sparse analysis), not guaranteed bitwise. Every resume is recorded (``resumes``: step,
+dV/V and compute time so far), and a checkpoint is refused by a run whose solver version,
+material, mesh (vertex count and a hash of the rest positions and faces), bending form, linear
+solver or settings differ (``dv_max`` may grow: a finished run continued deeper, never shrink).
 
 File: one ``.npz`` (positions as float64 arrays, everything else as one JSON string), written to
 a temporary name and renamed; a file that does not parse is reported, never half-read.
@@ -21,6 +23,7 @@ a temporary name and renamed; a file that does not parse is reported, never half
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import zipfile
@@ -54,26 +57,35 @@ class DeflationCheckpoint:
     buckle_axis: np.ndarray        # the seeded axis of Pogorelov's buckling start
     hold: tuple | None             # (axis (3,), targets (2,)) of the dimple hold, or None
     mu_pd: float | None            # last positive-definiteness shift (newton.py)
-    predictor: bool                # whether the tangent predictor was available at x_last
+    eigvec: np.ndarray | None      # the saddle escapes' eigenvector guess (newton.py)
+    predictor_at: np.ndarray | None  # where the tangent predictor's factorisation was made; None: none
     counters: dict                 # NewtonSolver.counters()
     elapsed_seconds: float         # compute time of the run up to this checkpoint
     resumes: tuple = field(default=())  # earlier resumes: ({"step", "dv_over_v", "elapsed_seconds"}, ...)
 
 
 def run_fingerprint(model, settings) -> dict:
-    """What identifies a deflation for resuming: solver version, material, mesh, bending form and
-    every setting except ``dv_max`` (a finished run may be continued deeper)."""
+    """What identifies a deflation for resuming: solver version, material, mesh (vertex count and
+    sha256 of the rest positions and faces: another trimesh could order an icosphere otherwise),
+    bending form, the linear solver actually used (``auto`` is PARDISO on one machine and SuperLU
+    on another, which reads stability differently) and every setting except ``dv_max``."""
+    from .linalg import backend_name
+
     s = asdict(settings)
     s.pop("dv_max", None)
+    g = model.geometry
+    mesh = hashlib.sha256(np.ascontiguousarray(g.x0, dtype=np.float64).tobytes()
+                          + np.ascontiguousarray(g.faces, dtype=np.int64).tobytes()).hexdigest()
     fp = dict(solver_version=__version__, fvk=float(model.material.fvk), poisson=float(model.material.poisson),
-              vertices=int(len(model.geometry.x0)), bending=model.bending_form, settings=s)
+              vertices=int(len(g.x0)), mesh_sha256=mesh, bending=model.bending_form,
+              linear_solver=backend_name(settings.newton.backend), settings=s)
     return json.loads(json.dumps(fp, default=json_default))  # tuples -> lists, as read back
 
 
 def check_fingerprint(checkpoint: DeflationCheckpoint, expected: dict):
     """Raise CheckpointError naming the first difference between a checkpoint and this run."""
     got = checkpoint.fingerprint
-    for key in ("solver_version", "fvk", "poisson", "vertices", "bending"):
+    for key in ("solver_version", "fvk", "poisson", "vertices", "mesh_sha256", "bending", "linear_solver"):
         if got.get(key) != expected.get(key):
             raise CheckpointError(f"checkpoint is for {key} = {got.get(key)!r}, this run has {expected.get(key)!r}")
     if got.get("settings") != expected.get("settings"):
@@ -82,19 +94,22 @@ def check_fingerprint(checkpoint: DeflationCheckpoint, expected: dict):
         raise CheckpointError(f"checkpoint was written with other settings ({', '.join(diff)})")
 
 
+_ARRAYS = ("x_last", "x_prev", "eigvec", "predictor_at")
+
+
 def save_checkpoint(path, ckpt: DeflationCheckpoint):
-    """Write ``ckpt`` to ``path`` (.npz) atomically."""
-    meta = {k: v for k, v in asdict(ckpt).items() if k not in ("x_last", "x_prev", "buckle_axis", "records")}
-    meta["records"] = [asdict(r) for r in ckpt.records]
-    meta["buckle_axis"] = np.asarray(ckpt.buckle_axis, float).tolist()
-    if ckpt.hold is not None:
-        meta["hold"] = [np.asarray(a, float).tolist() for a in ckpt.hold]
-    meta.update(format=FORMAT, format_version=FORMAT_VERSION)
-    arrays = {"x_last": np.asarray(ckpt.x_last, float)}
-    if ckpt.x_prev is not None:
-        arrays["x_prev"] = np.asarray(ckpt.x_prev, float)
+    """Write ``ckpt`` to ``path`` (.npz: the arrays, and the rest as UTF-8 JSON bytes) atomically."""
+    meta = dict(format=FORMAT, format_version=FORMAT_VERSION, fingerprint=ckpt.fingerprint,
+                records=[asdict(r) for r in ckpt.records], dvs=list(ckpt.dvs), step=ckpt.step, k=ckpt.k,
+                pending_probes=list(ckpt.pending_probes), rng_state=ckpt.rng_state,
+                buckle_axis=np.asarray(ckpt.buckle_axis, float).tolist(),
+                hold=None if ckpt.hold is None else [np.asarray(a, float).tolist() for a in ckpt.hold],
+                mu_pd=ckpt.mu_pd, counters=ckpt.counters, elapsed_seconds=ckpt.elapsed_seconds,
+                resumes=list(ckpt.resumes))
+    arrays = {name: np.asarray(getattr(ckpt, name), float) for name in _ARRAYS if getattr(ckpt, name) is not None}
+    text = json.dumps(meta, default=json_default).encode()
     buf = io.BytesIO()
-    np.savez(buf, meta=np.array(json.dumps(meta, default=json_default)), **arrays)
+    np.savez(buf, meta=np.frombuffer(text, dtype=np.uint8), **arrays)
     atomic_write(Path(path), buf.getvalue())
 
 
@@ -105,23 +120,23 @@ def load_checkpoint(path) -> DeflationCheckpoint:
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            x_last = np.array(z["x_last"])
-            x_prev = np.array(z["x_prev"]) if "x_prev" in z.files else None
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"{path}: not a readable deflation checkpoint ({exc})") from exc
-    if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
+            meta = json.loads(np.asarray(z["meta"], dtype=np.uint8).tobytes().decode())
+            arrays = {name: np.array(z[name]) for name in _ARRAYS if name in z.files}
+    except Exception as exc:  # noqa: BLE001 - zip, npy and JSON layers raise many kinds; all mean "unreadable"
+        raise CheckpointError(f"{path}: not a readable deflation checkpoint ({exc.__class__.__name__}: {exc})") from exc
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"{path}: not a deflation checkpoint of format {FORMAT} v{FORMAT_VERSION}")
     try:
         records = tuple(EquilibriumRecord(**r) for r in meta["records"])
         hold = meta["hold"]
         return DeflationCheckpoint(
-            fingerprint=meta["fingerprint"], records=records, x_last=x_last, x_prev=x_prev,
-            dvs=tuple(meta["dvs"]), step=float(meta["step"]), k=int(meta["k"]),
+            fingerprint=meta["fingerprint"], records=records, x_last=arrays["x_last"], x_prev=arrays.get("x_prev"),
+            dvs=tuple(float(v) for v in meta["dvs"]), step=float(meta["step"]), k=int(meta["k"]),
             pending_probes=tuple(meta["pending_probes"]), rng_state=meta["rng_state"],
             buckle_axis=np.asarray(meta["buckle_axis"], float),
             hold=None if hold is None else (np.asarray(hold[0], float), np.asarray(hold[1], float)),
-            mu_pd=meta["mu_pd"], predictor=bool(meta["predictor"]), counters=meta["counters"],
-            elapsed_seconds=float(meta["elapsed_seconds"]), resumes=tuple(meta.get("resumes", ())))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"{path}: incomplete deflation checkpoint ({exc})") from exc
+            mu_pd=meta["mu_pd"], eigvec=arrays.get("eigvec"), predictor_at=arrays.get("predictor_at"),
+            counters=dict(meta["counters"]), elapsed_seconds=float(meta["elapsed_seconds"]),
+            resumes=tuple(meta["resumes"]))
+    except Exception as exc:  # noqa: BLE001 - a well-formed file with wrong content
+        raise CheckpointError(f"{path}: incomplete deflation checkpoint ({exc.__class__.__name__}: {exc})") from exc

@@ -20,7 +20,7 @@ import numpy as np
 
 from .material import Material
 from .model import ShellModel
-from .checkpoint import DeflationCheckpoint, check_fingerprint, run_fingerprint
+from .checkpoint import CheckpointError, DeflationCheckpoint, check_fingerprint, run_fingerprint
 from .newton import NewtonSettings, NewtonSolver
 from .observe import observe_shape
 from .energy import bending
@@ -184,9 +184,8 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         on_checkpoint(DeflationCheckpoint(
             fingerprint=fingerprint, records=tuple(records), x_last=xs[-1], x_prev=xs[-2] if len(xs) > 1 else None,
             dvs=tuple(dvs), step=step, k=k, pending_probes=tuple(pending_probes),
-            rng_state=rng.bit_generator.state, buckle_axis=buckle_axis, hold=solver.hold_state(),
-            mu_pd=solver._mu_pd, predictor=solver.has_predictor_at(xs[-1]), counters=solver.counters(),
-            elapsed_seconds=time.perf_counter() - t_start, resumes=resumes))
+            rng_state=rng.bit_generator.state, buckle_axis=buckle_axis, counters=solver.counters(),
+            elapsed_seconds=time.perf_counter() - t_start, resumes=resumes, **solver.continuation_state(xs[-1])))
 
     if resume is None:
         h = model.geometry.mean_edge_length
@@ -205,6 +204,8 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         pending_probes = sorted(settings.fold_probe_dv)
     else:
         check_fingerprint(resume, fingerprint)
+        if resume.dvs[-1] > settings.dv_max + 1e-12:
+            raise CheckpointError(f"checkpoint is at dV/V {resume.dvs[-1]:.4f}, beyond dv_max {settings.dv_max}")
         records = list(resume.records)
         xs = [resume.x_last] if resume.x_prev is None else [resume.x_prev, resume.x_last]
         dvs = list(resume.dvs)
@@ -213,11 +214,9 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         buckle_axis = np.asarray(resume.buckle_axis, float)
         rng.bit_generator.state = resume.rng_state
         solver.restore_counters(resume.counters)
-        solver.restore_hold_state(resume.hold)
-        solver._mu_pd = resume.mu_pd
+        solver.restore_continuation_state(xs[-1], V0 * (1.0 - dvs[-1]), hold=resume.hold, mu_pd=resume.mu_pd,
+                                          eigvec=resume.eigvec, predictor_at=resume.predictor_at)
         resumes = tuple(resume.resumes) + (dict(step=k, dv_over_v=dvs[-1], elapsed_seconds=resume.elapsed_seconds),)
-        if resume.predictor:
-            solver.refactor(xs[-1], V0 * (1.0 - dvs[-1]))
         log.info("resuming at step %d, dV/V %.4f (%d equilibria recorded)", k, dvs[-1], len(records))
     checkpoint()
     b1 = mat.buckle1_dv_theory

@@ -90,7 +90,9 @@ class NewtonSolver:
         self._kkts = {1: KKTSolver(BorderedPattern(model.hess_indptr, model.hess_indices, self.pinned), settings.backend)}
         self.kkt = self._kkts[1]
         self.hold = None       # (C (n, 2), targets (2,), axis (3,)) of the dimple-position constraints
-        self._last = None      # (solve, k, V_t, x) of the last converged equilibrium (tangent predictor)
+        # (solve, k, V_t, x, x_f) of the last converged equilibrium x (tangent predictor); x_f is
+        # where that factorisation was made (x itself, or the iterate one short step behind it).
+        self._last = None
         self.dof_area = np.repeat(g.vertex_areas(), 3)
         self._free_mask = np.ones(g.n_dof, dtype=bool)
         self._free_mask[self.pinned] = False
@@ -213,14 +215,39 @@ class NewtonSolver:
         return (self._last is not None and self._last[1] == self.n_constraints
                 and self._last[3].shape == x.shape and np.array_equal(self._last[3], x))
 
-    def refactor(self, x: np.ndarray, v_target: float):
-        """Factorise the bordered Hessian at the equilibrium x (volume ``v_target``) for the tangent
-        predictor: a resumed run rebuilds what the interrupted one held in memory. The multiplier
-        is re-read from x's own gradient (the least-squares one of ``_stationarity``)."""
-        E, gE, V, gV1, HE, HV = self.model.derivatives(x)
-        gV, c, mult, *_ = self._stationarity(x, gE, V, gV1, v_target)
+    def continuation_state(self, x: np.ndarray) -> dict:
+        """What the next solve carries over from the last one, for a checkpoint at the equilibrium
+        x: the hold (axis, targets), the last shift, the eigenvector guess, and where the tangent
+        predictor's factorisation was made (None: no predictor for x)."""
+        return dict(hold=self.hold_state(), mu_pd=self._mu_pd,
+                    eigvec=None if self._eigvec is None else np.array(self._eigvec),
+                    predictor_at=self.predictor_point(x))
+
+    def restore_continuation_state(self, x: np.ndarray, v_target: float, *, hold, mu_pd, eigvec, predictor_at):
+        """Inverse of ``continuation_state`` (a resumed run): the predictor is refactorised where
+        the interrupted run had factorised it."""
+        self.restore_hold_state(hold)  # first: switching the constraint set clears the rest
+        self._mu_pd = None if mu_pd is None else float(mu_pd)
+        self._eigvec = None if eigvec is None else np.array(eigvec)
+        if predictor_at is not None:
+            self.refactor(x, v_target, at=np.asarray(predictor_at, float))
+
+    def predictor_point(self, x: np.ndarray) -> np.ndarray | None:
+        """Where the tangent predictor's factorisation for the equilibrium x was made (x itself, or
+        the iterate one short Newton step behind it: the gradient-first check), None if it has
+        none for x. A checkpoint stores it so that a resume refactorises the same matrix."""
+        return self._last[4] if self.has_predictor_at(x) else None
+
+    def refactor(self, x: np.ndarray, v_target: float, at: np.ndarray | None = None):
+        """Rebuild the tangent predictor for the equilibrium x (volume ``v_target``): factorise the
+        bordered Hessian at ``at`` (default x; ``predictor_point`` of the interrupted run), with
+        the multiplier read there as in ``solve``. A resumed run rebuilds what the interrupted one
+        held in memory."""
+        at = x if at is None else at
+        E, gE, V, gV1, HE, HV = self.model.derivatives(at)
+        gV, c, mult, *_ = self._stationarity(at, gE, V, gV1, v_target)
         solve, _ = self.kkt.factor(HE.data - float(mult[0]) * HV.data, gV, 0.0)
-        self._last = (solve, gV.shape[1], v_target, x)
+        self._last = (solve, gV.shape[1], v_target, x, at)
 
     def tangent_predictor(self, x: np.ndarray, v_new: float) -> np.ndarray | None:
         """First-order continuation from the last converged equilibrium x (at V_t) to V_t = v_new:
@@ -229,7 +256,7 @@ class NewtonSolver:
         order, unlike a secant through the last two equilibria). None when unavailable."""
         if self._last is None:
             return None
-        solve, k, v_old, x_last = self._last
+        solve, k, v_old, x_last, _ = self._last
         if k != self.n_constraints or x_last.shape != x.shape or not np.array_equal(x_last, x):
             return None  # factorised at another state
         n = self.model.n_dof
@@ -323,13 +350,13 @@ class NewtonSolver:
         n_neg = None
         trust = s.max_step_edges
         damped = 0  # consecutive iterations in the regularised (saddle) regime
-        # (solve, n_negative) of the factorisation behind a short full Newton step just taken
+        # (solve, n_negative, x) of the factorisation behind a short full Newton step just taken
         # from a stable iterate: its end point is first checked with the gradient alone (a
         # fraction of the derivatives' cost, no factorisation), keeping that inertia (module doc).
         behind = None
         for it in range(1, max_iter + 1):
             if behind is not None:
-                solve_b, n_neg_b = behind
+                solve_b, n_neg_b, x_b = behind
                 behind = None
                 t0 = time.perf_counter()
                 E, gE, V, gV1, _, _ = model.derivatives(x, hessian=False)
@@ -339,7 +366,7 @@ class NewtonSolver:
                 k = gV.shape[1]
                 if self._converged(res, c):
                     self.iterations += it - 1
-                    self._last = (solve_b, k, v_target, x)
+                    self._last = (solve_b, k, v_target, x, x_b)
                     return Equilibrium(x, float(mult[0]), True, n_neg_b == k, n_neg_b, it - 1, escapes,
                                        res, hold_force, pin_reaction)
             t0 = time.perf_counter()
@@ -383,7 +410,7 @@ class NewtonSolver:
                 return Equilibrium(x, lam, False, False, n_neg, it, escapes, res, hold_force, pin_reaction)
             if converged and not saddle:
                 self.iterations += it
-                self._last = (solve, k, v_target, x)
+                self._last = (solve, k, v_target, x, x)
                 return Equilibrium(x, lam, True, n_neg == k if n_neg is not None else None, n_neg, it, escapes,
                                    res, hold_force, pin_reaction)
             if saddle and converged:
@@ -417,13 +444,13 @@ class NewtonSolver:
             if not np.all(np.isfinite(d)):
                 break
             if not saddle and res < 1e-2:
-                x = x + d  # local Newton regime: full steps, quadratic convergence
+                x_f, x = x, x + d  # local Newton regime: full steps, quadratic convergence
                 # Not on the spherical branch (its loss of stability is the first buckling, read
                 # exactly where it happens), and only after a short step: the inertia must be the
                 # new point's too.
                 if (n_neg is not None and s.check_gradient_first and not stop_on_saddle
                         and np.linalg.norm(d, axis=1).max() < s.gradient_first_max_step * self.h):
-                    behind = (solve, n_neg)
+                    behind = (solve, n_neg, x_f)
                 continue
             # Positive on the tangent space: the Newton step is a descent direction; only a
             # generous cap (8 edges) and backtracking. Saddles: trust-radius steps.

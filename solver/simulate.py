@@ -101,6 +101,12 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
                                  fold_probe_dv=tuple(fold_probe_dv), hold_release=hold_release)
     if start is not None:
         check_fingerprint(start, run_fingerprint(model, settings))  # before anything is written
+        if start.dvs[-1] > dv_max + 1e-12:
+            raise CheckpointError(f"{ckpt_path}: the run is already at dV/V {start.dvs[-1]:.4f}, beyond dv_max {dv_max}")
+    elif ckpt_path is not None and ckpt_path.exists() and checkpoint_every_s is not None:
+        # Starting over would overwrite it at the first equilibrium: a lost multi-hour state.
+        raise CheckpointError(f"{ckpt_path} holds the checkpoint of an earlier run: resume it (--resume), "
+                              "or remove it or choose another output directory to start over")
     rows = [asdict(r) for r in start.records] if start is not None else []
     bar = None
     if progress:

@@ -97,7 +97,7 @@ def run(args) -> int:
                        fold_probe_dv=tuple(args.fold_probes), hold_release=args.hold_release,
                        bending=args.bending, resume=args.resume)
     except CheckpointError as exc:
-        raise InputError(f"cannot resume: {exc}") from None
+        raise InputError(f"cannot resume: {exc}" if args.resume else str(exc)) from None
     except KeyboardInterrupt:
         sys.stderr.write(f"shellinfer: interrupted; the equilibria finished so far are in {out}/trajectory.csv; "
                          f"continue with the same command and --resume\n")

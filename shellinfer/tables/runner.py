@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import shutil
 import tempfile
@@ -36,6 +37,31 @@ def solver_run(spec: RunSpec, checkpoint_root=None) -> RunOutput:
     except ImportError as exc:
         raise TableError(f"the forward solver is not available ({exc}); cannot build tables") from exc
     watch = inflight_dir(spec, checkpoint_root)
+    with _exclusive(watch, spec):
+        return _solve(spec, watch, checkpoint_root, simulate, CheckpointError)
+
+
+@contextlib.contextmanager
+def _exclusive(watch: Path, spec: RunSpec):
+    """Hold an advisory lock on the run's in-flight directory: a worker orphaned by a killed sweep
+    may still be computing this run, and two processes must not write one checkpoint. (POSIX
+    flock; released by the kernel when the holder dies. Elsewhere, no lock.)"""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX
+        yield
+        return
+    watch.mkdir(parents=True, exist_ok=True)
+    with open(watch / ".lock", "w") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise TableError(f"run {spec.run_id} is being computed by another process (lock on {watch}); "
+                             "wait for it or stop it, then restart the sweep") from None
+        yield
+
+
+def _solve(spec, watch, checkpoint_root, simulate, CheckpointError):
     kwargs = dict(vertices=spec.vertices, dv_max=spec.dv_max, seed=spec.seed, out_dir=watch, progress=False,
                   mesh_dv=())
     res = None
@@ -46,7 +72,9 @@ def solver_run(spec: RunSpec, checkpoint_root=None) -> RunOutput:
         except CheckpointError as exc:
             log.warning("run %s: checkpoint not usable (%s); starting over", spec.run_id, exc)
     if res is None:
-        shutil.rmtree(watch, ignore_errors=True)  # a previous attempt without a usable checkpoint
+        # A previous attempt without a usable checkpoint: start over (the lock file stays).
+        for old in watch.iterdir():
+            shutil.rmtree(old) if old.is_dir() else (old.unlink() if old.name != ".lock" else None)
         res = simulate(spec.fvk, spec.poisson, **kwargs)
     if checkpoint_root is None:
         # Worker-local (Dask): nobody else will remove it. A sweep's own in-flight directory is

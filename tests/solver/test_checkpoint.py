@@ -30,15 +30,30 @@ def uninterrupted():
     return settings, records, checkpoints, solver
 
 
-def test_resumed_deflation_continues_the_same_run(uninterrupted):
+def _same_state(a, b):
+    """Two checkpoints of the same step carry the same loop state (positions to the tolerance)."""
+    assert a.k == b.k and a.dvs == pytest.approx(b.dvs, abs=1e-12) and a.step == pytest.approx(b.step, rel=1e-12)
+    assert a.rng_state == b.rng_state and a.pending_probes == b.pending_probes
+    np.testing.assert_allclose(a.x_last, b.x_last, atol=1e-7)
+    assert (a.hold is None) == (b.hold is None)
+    if a.hold is not None:
+        np.testing.assert_array_equal(a.hold[0], b.hold[0])
+        np.testing.assert_allclose(a.hold[1], b.hold[1], rtol=1e-9)
+    assert (a.mu_pd is None) == (b.mu_pd is None) and (a.predictor_at is None) == (b.predictor_at is None)
+
+
+def test_resumed_deflation_continues_the_same_run(uninterrupted, tmp_path):
     settings, records, checkpoints, solver = uninterrupted
     assert len(checkpoints) == len(records)  # one after the rest sphere, one per equilibrium
     held = [i for i, c in enumerate(checkpoints) if c.hold is not None]
     assert held, "the test case must buckle (the hold is then set)"
     i = held[0] + 1  # resume one equilibrium after the buckling start
-    assert i < len(records) - 2 and checkpoints[i].predictor
+    assert i < len(records) - 2 and checkpoints[i].predictor_at is not None
+    save_checkpoint(tmp_path / "c.npz", checkpoints[i])  # through the file, as after a kill
     model = build_model(Material(FVK, NU), NV)
-    again, stop, solver2 = deflate(model, settings, resume=checkpoints[i])
+    resumed = []
+    again, stop, solver2 = deflate(model, settings, resume=load_checkpoint(tmp_path / "c.npz"),
+                                   on_checkpoint=resumed.append)
     assert stop == "reached dv_max" and len(again) == len(records)
     for a, b in zip(records, again):
         assert a.step == b.step and a.dv_over_v == pytest.approx(b.dv_over_v, abs=1e-12)
@@ -46,6 +61,10 @@ def test_resumed_deflation_continues_the_same_run(uninterrupted):
         assert a.pressure_over_landau == pytest.approx(b.pressure_over_landau, rel=1e-7)
         assert a.energy_total == pytest.approx(b.energy_total, rel=1e-9)
     assert [r.newton_iterations for r in again[i + 1:]] == [r.newton_iterations for r in records[i + 1:]]
+    assert len(resumed) == len(records) - i  # the resumed state itself, then one per equilibrium
+    for a, b in zip(checkpoints[i:], resumed):
+        _same_state(a, b)
+    assert [r["step"] for r in resumed[-1].resumes] == [checkpoints[i].k]
     # The work counters continue (the resume adds one factorisation, for the predictor).
     assert solver2.iterations == solver.iterations
     assert solver2.factorizations == solver.factorizations + 1
@@ -56,10 +75,13 @@ def test_checkpoint_file_round_trip(uninterrupted, tmp_path):
     c = checkpoints[-2]
     save_checkpoint(tmp_path / "c.npz", c)
     r = load_checkpoint(tmp_path / "c.npz")
-    np.testing.assert_array_equal(r.x_last, c.x_last)
-    np.testing.assert_array_equal(r.x_prev, c.x_prev)
+    for name in ("x_last", "x_prev", "buckle_axis", "predictor_at"):
+        np.testing.assert_array_equal(getattr(r, name), getattr(c, name))
+    assert (r.eigvec is None) == (c.eigvec is None)
     assert r.rng_state == c.rng_state and r.dvs == c.dvs and r.step == c.step and r.k == c.k
-    assert r.records[-1].pressure_over_landau == c.records[-1].pressure_over_landau
+    assert r.mu_pd == c.mu_pd and r.pending_probes == c.pending_probes and r.resumes == c.resumes
+    assert r.elapsed_seconds == c.elapsed_seconds
+    assert r.records == c.records
     np.testing.assert_array_equal(r.hold[0], c.hold[0])
     np.testing.assert_array_equal(r.hold[1], c.hold[1])
     assert r.fingerprint == c.fingerprint and r.counters == c.counters
@@ -69,11 +91,17 @@ def test_checkpoint_file_round_trip(uninterrupted, tmp_path):
         deflate(other, DeflationSettings(dv_max=0.16, seed=3), resume=r)
     with pytest.raises(CheckpointError, match="settings.*seed"):
         deflate(build_model(Material(FVK, NU), NV), DeflationSettings(dv_max=0.16, seed=4), resume=r)
-    # A truncated file is reported, not half-read.
+    with pytest.raises(CheckpointError, match="beyond dv_max"):
+        deflate(build_model(Material(FVK, NU), NV), DeflationSettings(dv_max=0.05, seed=3), resume=r)
+    # Damaged files are reported, never half-read.
     data = (tmp_path / "c.npz").read_bytes()
-    (tmp_path / "bad.npz").write_bytes(data[: len(data) // 2])
-    with pytest.raises(CheckpointError, match="not a readable"):
-        load_checkpoint(tmp_path / "bad.npz")
+    for cut in (0, 10, len(data) // 2, len(data) - 1):
+        (tmp_path / "bad.npz").write_bytes(data[:cut])
+        with pytest.raises(CheckpointError, match="not a readable"):
+            load_checkpoint(tmp_path / "bad.npz")
+    np.savez(tmp_path / "other.npz", meta=np.frombuffer(b"[1, 2]", dtype=np.uint8), x_last=c.x_last)
+    with pytest.raises(CheckpointError, match="not a deflation checkpoint"):
+        load_checkpoint(tmp_path / "other.npz")
 
 
 def test_simulate_resume_continues_a_run_deeper(tmp_path):
@@ -92,6 +120,11 @@ def test_simulate_resume_continues_a_run_deeper(tmp_path):
     assert s["counters"]["newton_iterations"] > first.summary["counters"]["newton_iterations"]
     with pytest.raises(CheckpointError, match="seed"):
         simulate(FVK, NU, vertices=NV, dv_max=0.1, seed=2, out_dir=tmp_path, mesh_dv=(), resume=True)
+    with pytest.raises(CheckpointError, match="beyond dv_max"):
+        simulate(FVK, NU, vertices=NV, dv_max=0.09, seed=1, out_dir=tmp_path, mesh_dv=(), resume=True)
+    # Starting over in the directory would overwrite the checkpoint: refused.
+    with pytest.raises(CheckpointError, match="earlier run"):
+        simulate(FVK, NU, vertices=NV, dv_max=0.1, seed=1, out_dir=tmp_path, mesh_dv=())
 
 
 def _csv(frame, tmp_path):

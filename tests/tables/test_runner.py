@@ -41,3 +41,24 @@ def test_sweep_resumes_an_interrupted_run_from_its_checkpoint(tmp_path):
     assert [r["dv_over_v"] for r in stored.record["summary"]["resumes"]] == [0.02]
     assert stored.trajectory["dv_over_v"].max() == 0.04
     assert not watch.exists() and store.inflight() == []
+
+
+def test_unusable_checkpoint_starts_over_and_a_locked_run_is_refused(tmp_path):
+    import fcntl
+
+    import pytest
+
+    from shellinfer.errors import TableError
+
+    spec = RunSpec(fvk=1000.0, poisson=0.3, seed=0, vertices=42, dv_max=0.01)
+    root = tmp_path / "inflight"
+    watch = inflight_dir(spec, root)
+    watch.mkdir(parents=True)
+    (watch / "checkpoint.npz").write_bytes(b"not a checkpoint")
+    out = solver_run(spec, checkpoint_root=root)
+    assert out.summary["resumes"] == [] and out.trajectory["dv_over_v"].max() <= 0.01 + 1e-12
+    assert (watch / "checkpoint.npz").exists()  # the new attempt's (the sweep removes it once stored)
+    with open(watch / ".lock", "w") as fh:  # another process computing this run
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(TableError, match="another process"):
+            solver_run(spec, checkpoint_root=root)
