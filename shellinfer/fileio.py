@@ -1,7 +1,7 @@
 """Atomic file output: no file is ever left half-written.
 
 (The solver, which does not import the rest of shellinfer, keeps its own copy in
-solver/simulate.py.)
+solver/_io.py.)
 """
 
 from __future__ import annotations
