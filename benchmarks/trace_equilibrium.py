@@ -1,0 +1,105 @@
+"""Trace the Newton iterations of one equilibrium, continued from a deflation checkpoint.
+
+    python benchmarks/trace_equilibrium.py DIR/checkpoint.npz [--step S] [--start tangent|secant|last]
+
+A diagnostic, not a test: it rebuilds the run's model and solver state from the checkpoint
+(solver/checkpoint.py), predicts the next equilibrium as the deflation would (tangent predictor by
+default, or the secant / the last state), solves it and prints per iteration the residual (max
+force density / DeltaP_Landau), the energy, where the largest residual sits (vertex, its polar
+angle from the dimple axis against the rim's, whether it is one of the icosphere's 12 five-fold
+vertices) and the share of the squared residual on the 20 worst vertices, and per damped step the
+longest proposed move (edges) and the fraction of it taken by the line search. Gives the
+measurements quoted in docs/solver.md ("Slow post-buckling equilibria at high fvk").
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from shellinfer.solver.checkpoint import load_checkpoint
+from shellinfer.solver.deflate import observe
+from shellinfer.solver.material import Material
+from shellinfer.solver.mesh import axis_frame
+from shellinfer.solver.model import build_model
+from shellinfer.solver.newton import NewtonSettings, NewtonSolver
+
+
+class TracingSolver(NewtonSolver):
+    """NewtonSolver that records each stationarity evaluation and each damped step."""
+
+    def __init__(self, model, settings, polar):
+        super().__init__(model, settings)
+        self.polar = polar
+        self.trace = []
+        self._areas = model.geometry.vertex_areas()
+
+    def _stationarity(self, x, gE, V, gV1, v_target):
+        out = super()._stationarity(x, gE, V, gV1, v_target)
+        dens = np.linalg.norm(out[3].reshape(-1, 3), axis=1) / self._areas / self.model.material.landau_pressure
+        worst = np.argsort(-dens)[:20]
+        self.trace.append(dict(kind="eval", res=out[4], energy=self.model.energy(x), vertex=int(worst[0]),
+                               polar=float(self.polar[worst[0]]), share20=float(np.sum(dens[worst] ** 2) / np.sum(dens ** 2))))
+        return out
+
+    def _damped_step(self, x, d, v_target, trust):
+        x_new, trust_new, ok = super()._damped_step(x, d, v_target, trust)
+        proposed = float(np.linalg.norm(d, axis=1).max())
+        taken = float(np.linalg.norm(x_new - x, axis=1).max())
+        self.trace.append(dict(kind="step", proposed_edges=proposed / self.h,
+                               fraction=taken / proposed if proposed else 0.0, ok=ok))
+        return x_new, trust_new, ok
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("checkpoint")
+    ap.add_argument("--step", type=float, help="volume step (default: the checkpoint's next step)")
+    ap.add_argument("--start", choices=("tangent", "secant", "last"), default="tangent")
+    args = ap.parse_args(argv)
+    c = load_checkpoint(args.checkpoint)
+    fp = c.fingerprint
+    model = build_model(Material(fp["fvk"], fp["poisson"]), fp["vertices"], fp["bending"])
+    ob = observe(model, c.x_last)
+    axis = np.asarray(ob.axis, float)
+    polar = np.arccos(np.clip(model.geometry.x0 @ axis, -1.0, 1.0))
+    newton = NewtonSettings(**{k: v for k, v in fp["settings"]["newton"].items()})
+    solver = TracingSolver(model, newton, polar)
+    v0 = model.volume0
+    v_last = v0 * (1.0 - c.dvs[-1])
+    solver.restore_continuation_state(c.x_last, v_last, hold=c.hold, mu_pd=c.mu_pd, eigvec=c.eigvec,
+                                      predictor_at=c.predictor_at)
+    solver.trace.clear()  # the refactorisation's own evaluation
+    dv_new = c.dvs[-1] + (args.step if args.step else c.step)
+    v_t = v0 * (1.0 - dv_new)
+    if args.start == "tangent":
+        x = solver.tangent_predictor(c.x_last, v_t)
+    elif args.start == "secant" and c.x_prev is not None:
+        x = c.x_last + (dv_new - c.dvs[-1]) / (c.dvs[-1] - c.dvs[-2]) * (c.x_last - c.x_prev)
+    else:
+        x = c.x_last
+    x = solver.project(c.x_last if x is None else x, v_t)
+    print(f"fvk {fp['fvk']:g}, nu {fp['poisson']:g}, {fp['vertices']} vertices; from step {c.k} (dV/V {c.dvs[-1]:.4f}, "
+          f"{ob.state}, W {ob.folds}, rim at {ob.rim_angle_rad:.3f} rad) to dV/V {dv_new:.4f}, start: {args.start} "
+          f"(moves {np.linalg.norm(x - c.x_last, axis=1).max() / model.geometry.mean_edge_length:.2f} edges)")
+    t0 = time.perf_counter()
+    eq = solver.solve(x, v_t, np.random.default_rng(0))
+    wall = time.perf_counter() - t0
+    n = 0
+    for row in solver.trace:
+        if row["kind"] == "eval":
+            n += 1
+            five = " (five-fold)" if row["vertex"] < 12 else ""
+            print(f"eval {n:3d} res {row['res']:.2e} E {row['energy']:.8f} worst v{row['vertex']}{five} "
+                  f"polar {row['polar']:.3f} top-20 share {row['share20']:.2f}")
+        else:
+            print(f"    damped step: proposed {row['proposed_edges']:.3f} edges, taken {row['fraction']:.3f}, ok {row['ok']}")
+    print(f"converged {eq.converged}, stable {eq.stable}, {eq.iterations} iterations, "
+          f"{solver.factorizations} factorisations, DeltaP/DeltaP_L {-eq.lam / model.material.landau_pressure:.6f}, "
+          f"E {model.energy(eq.x):.8f}, {wall:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
