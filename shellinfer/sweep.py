@@ -27,9 +27,17 @@ _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "N
 
 
 def _limit_threads(threads: int) -> None:
-    """Worker initialiser: cap BLAS/OpenMP threads so that N workers do not oversubscribe N cores."""
+    """Worker initialiser: cap BLAS/OpenMP threads so that N workers do not oversubscribe N cores,
+    and let SIGTERM end a worker's run like Ctrl-C (the deflation saves its checkpoint first)."""
+    import signal
+
     for var in _THREAD_VARS:
         os.environ[var] = str(int(threads))
+
+    def _raise(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _raise)
 
 
 def _timed_call(run_fn, spec):
@@ -184,8 +192,14 @@ def _run_local(todo, run_fn, n_workers, threads_per_run, on_result, on_error):
                 on_error(spec, exc)
                 continue
             on_result(spec, result)
+    except KeyboardInterrupt:
+        # Ctrl-C or SIGTERM of the sweep: stop the workers' runs too (each saves its checkpoint on
+        # SIGTERM, see _limit_threads) instead of waiting hours for them or leaving them orphaned.
+        for child in multiprocessing.active_children():
+            child.terminate()
+        raise
     finally:
-        # On Ctrl-C: drop queued runs; the finished ones are already stored.
+        # Queued runs are dropped; the finished ones are already stored.
         pool.shutdown(wait=True, cancel_futures=True)
 
 

@@ -138,3 +138,32 @@ def test_cli_resume_without_checkpoint_is_one_line(tmp_path):
                         "--vertices", "42", "--resume", "--out", str(tmp_path)], capture_output=True, text=True)
     assert p.returncode == 2
     assert "cannot resume" in p.stderr and "no checkpoint" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_sigterm_saves_the_checkpoint_and_exits_like_ctrl_c(tmp_path):
+    import os
+    import signal
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "shellinfer.cli", "simulate", "--fvk", str(FVK), "--poisson", str(NU),
+                          "--vertices", "2562", "--dv-max", "0.5", "--out", str(tmp_path)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 240
+        while not (tmp_path / "checkpoint.npz").exists() and time.time() < deadline and p.poll() is None:
+            time.sleep(0.5)
+        assert (tmp_path / "checkpoint.npz").exists(), "no checkpoint written"
+        time.sleep(3.0)  # a few more equilibria, so that the interrupt's save is not the first one
+        os.kill(p.pid, signal.SIGTERM)
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, err
+    assert "interrupted" in err and "--resume" in err and "Traceback" not in err
+    c = load_checkpoint(tmp_path / "checkpoint.npz")
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["stop_reason"] == "interrupted"
+    # The saved state is the last equilibrium recorded (or the one before, if the signal came
+    # between the trajectory's write and the checkpoint's).
+    assert len(pd.read_csv(tmp_path / "trajectory.csv")) - len(c.records) in (0, 1)
