@@ -64,7 +64,7 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
              newton: NewtonSettings | None = None, step_max: float = 0.02,
              fold_probe_dv: tuple = (), hold_release: float | None = None,
              bending: str = "koiter", resume: bool = False,
-             checkpoint_every_s: float | None = 30.0) -> SimulationResult:
+             checkpoint_every_s: float | None = 30.0, final_mesh: bool = True) -> SimulationResult:
     """Deflate a shell of Foppl-von Karman number ``fvk`` and Poisson ratio ``poisson``
     from DeltaV/V = 0 to ``dv_max``; see deflate.py for the protocol. ``bending``: the
     minimised bending energy, 'koiter' (midedge Koiter, default), 'cotangent' (the paper's
@@ -75,6 +75,7 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     every one; None: never), and at the end or on an interrupt. ``resume=True`` continues the
     run from that checkpoint (same model and settings; ``dv_max`` may be larger than the
     checkpointed run's), CheckpointError if there is none or it belongs to another run.
+    ``final_mesh``: also export the last equilibrium's mesh (``meshes/final_step*.ply``).
     """
     if bending not in BENDING_FORMS:
         raise ValueError(f"bending must be one of {tuple(BENDING_FORMS)}, got {bending!r}")
@@ -187,7 +188,7 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     wall = time.perf_counter() - t0
     summary = summary_dict(recs, stop, wall, solver)
     if out is not None:
-        if recs:
+        if recs and final_mesh:
             export_mesh(out / "meshes" / f"final_step{recs[-1].step:04d}_dv{recs[-1].dv_over_v:.3f}.ply", last_x[0], faces)
         atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=json_default).encode())
     if stop == "interrupted":

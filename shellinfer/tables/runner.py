@@ -63,7 +63,7 @@ def _exclusive(watch: Path, spec: RunSpec):
 
 def _solve(spec, watch, checkpoint_root, simulate, CheckpointError):
     kwargs = dict(vertices=spec.vertices, dv_max=spec.dv_max, seed=spec.seed, out_dir=watch, progress=False,
-                  mesh_dv=())
+                  mesh_dv=(), final_mesh=False)
     res = None
     if (watch / "checkpoint.npz").exists():
         try:
