@@ -18,7 +18,7 @@ import numpy as np
 
 from . import __version__
 from ._io import atomic_write, json_default
-from .checkpoint import CheckpointError, check_fingerprint, load_checkpoint, run_fingerprint, save_checkpoint
+from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .deflate import DeflationSettings, EquilibriumRecord, deflate, transitions
 from .linalg import backend_name
 from .material import Material
@@ -100,11 +100,8 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     model = build_model(material, vertices, bending)
     settings = DeflationSettings(dv_max=dv_max, seed=seed, step_max=step_max, newton=newton or NewtonSettings(),
                                  fold_probe_dv=tuple(fold_probe_dv), hold_release=hold_release)
-    if start is not None:
-        check_fingerprint(start, run_fingerprint(model, settings))  # before anything is written
-        if start.dvs[-1] > dv_max + 1e-12:
-            raise CheckpointError(f"{ckpt_path}: the run is already at dV/V {start.dvs[-1]:.4f}, beyond dv_max {dv_max}")
-    elif ckpt_path is not None and ckpt_path.exists() and checkpoint_every_s is not None:
+    # A resumed checkpoint's fingerprint and dV/V are checked by deflate, before it writes anything.
+    if start is None and ckpt_path is not None and ckpt_path.exists() and checkpoint_every_s is not None:
         # Starting over would overwrite it at the first equilibrium: a lost multi-hour state.
         raise CheckpointError(f"{ckpt_path} holds the checkpoint of an earlier run: resume it (--resume), "
                               "or remove it or choose another output directory to start over")
@@ -177,6 +174,8 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     try:
         recs, stop, solver = deflate(model, settings, on_equilibrium=on_eq, t_start=t0, resume=start,
                                      on_checkpoint=on_checkpoint if out is not None else None)
+    except CheckpointError as e:
+        raise CheckpointError(f"{ckpt_path}: {e}") from None
     except KeyboardInterrupt:
         recs, stop = None, "interrupted"
     finally:

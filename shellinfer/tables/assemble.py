@@ -95,8 +95,8 @@ def _resample_run(rows: pd.DataFrame, nodes: np.ndarray):
     pressure = np.where(covered, np.interp(nodes, dv, rows["pressure_over_landau"].to_numpy(float)), np.nan)
     # States are discrete: take the nearest equilibrium (the transition lies between two steps).
     # A shell that has buckled cannot be a sphere again at a smaller volume: a `spherical` row after
-    # a dimpled one is the observer losing a deep depression (seen in 12 rows of 3 runs at
-    # dV/V >= 0.72). Such rows give no state; a node takes the nearest correctly read equilibrium's.
+    # a dimpled one is the observer losing a deep depression (14 rows of 4 shipped runs at
+    # dV/V >= 0.72, solver <= 0.6.1; docs/solver.md). Such rows give no state; a node takes the nearest correctly read equilibrium's.
     raw = rows["state"].to_numpy()
     seen = np.maximum.accumulate(raw != "spherical")
     readable = ~((raw == "spherical") & np.concatenate([[False], seen[:-1]]))

@@ -129,17 +129,21 @@ def test_material_criterion_survives_a_rigid_turn(geom, turn_deg, theta0, W, amp
     # outer part no longer spherical (residual scale 0.073 R, delta 0.58 R): read `spherical` in
     # solver 0.5.1 (delta now bounded by 0.3 of the deepest inward motion)
     ("fvk14930_nu0.5_v2562_dv0.726.npz", 0.0246, (1.4, 1.75)),
+    # 10,242 vertices, delta 0.44 R left only 14 of 1,462 rim-band faces convex: read `spherical`
+    # in solver 0.6.1 (the band now widens to the ridge); neighbours at 0.650 and 0.663 read an
+    # oval depression at theta_rim 1.43 and 1.50, depth 1.53-1.54
+    ("fvk86390_nu0.5_v10242_dv0.657.npz", 0.0102, (1.4, 1.55)),
 ])
 def test_deep_solver_state_is_not_read_spherical(name, d_over_r, theta):
-    """Real deep states (seed 0, nu 0.5, 2,562 vertices; vertices only, tests/data/solver_meshes/):
-    fvk 6.06e4 with cotangent bending at dV/V 0.700, fvk 14930 (Koiter) at dV/V 0.726. Both are one
-    depression (renders of the exported meshes); the shipped table's 12 deep `spherical` rows are
+    """Real deep states (seed 0, nu 0.5, 2,562 or 10,242 vertices; vertices only, tests/data/solver_meshes/):
+    fvk 6.06e4 with cotangent bending at dV/V 0.700, fvk 14930 (Koiter) at dV/V 0.726, fvk 86390 at 0.657. All are one
+    depression (renders of the exported meshes); the shipped table's 14 deep `spherical` rows are
     this kind of failure."""
     from pathlib import Path
 
     data = Path(__file__).resolve().parents[1] / "data" / "solver_meshes"
     x = np.load(data / name)["vertices"].astype(float)
-    g = build_reference(2562)
+    g = build_reference(len(x))
     c = bending.mean_curvature(x, g.stencil, g.faces)
     ob = observe_shape(x, g.faces, g.edges, d_over_r=d_over_r, face_curvature=c, x_rest=g.x0)
     assert ob.state in ("axisymmetric", "polygonal") and ob.n_dimples == 1
