@@ -2,8 +2,9 @@
 
 From DeltaV/V = 0 to dv_max in steps of at most 2 % of V_init, smaller near transitions:
 around the predicted first buckling, after any abrupt change (state, pressure drop), and
-wherever Newton needed many iterations; a failed equilibrium is retried from the last
-one with half the step. A first-order predictor along the branch (its tangent, from the
+wherever Newton needed many iterations (> 80; the step grows again after <= 30: long steps cost
+fewer iterations per unit of volume, docs/solver.md "Step control at high fvk"); a failed
+equilibrium is retried from the last one with half the step. A first-order predictor along the branch (its tangent, from the
 last equilibrium's factorisation; a secant where unavailable) starts each solve. Symmetry is
 broken by a seeded radial perturbation of the initial positions (uniform in
 [-perturbation, perturbation] x edge length per vertex) and by the saddle escapes of
@@ -35,6 +36,14 @@ class DeflationSettings:
     step_max: float = 0.02        # of V_init (paper: at most 2 %)
     step_min: float = 2.5e-4
     step_initial: float = 0.005
+    # Step control after a converged equilibrium (not abrupt): x 1.5 when Newton needed at most
+    # step_grow_iterations, x 0.6 above step_shrink_iterations. Bounds of solver 0.7.0 (15 and
+    # 30 before): a 2 % step costs fewer Newton iterations per unit of dV/V than 1 % or 0.5 %
+    # steps (fvk 86390: 103 s against 176 s and 172 s per 2 % deep in the run, 203 s against
+    # 326 s per 2 % early after buckling; docs/solver.md), so a step is shrunk only when it
+    # nears the 200-iteration failure cap.
+    step_grow_iterations: int = 30
+    step_shrink_iterations: int = 80
     perturbation: float = 0.01    # radial noise amplitude, in mean edge lengths
     seed: int = 0
     sphere_max_iter: int = 30     # Newton iterations allowed on the spherical branch
@@ -284,9 +293,9 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             rec.pressure_over_landau < 0.8 * prev.pressure_over_landau
         if abrupt:
             step = max(settings.step_min, 0.25 * step)
-        elif eq.iterations > 30:
+        elif eq.iterations > settings.step_shrink_iterations:
             step = max(settings.step_min, 0.6 * step)
-        elif eq.iterations <= 15:
+        elif eq.iterations <= settings.step_grow_iterations:
             step = min(settings.step_max, 1.5 * step)
         checkpoint()
     return records, stop, solver
