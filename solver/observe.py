@@ -149,9 +149,13 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
     cut = dimple[edges[:, 0]] != dimple[edges[:, 1]]
     boundary[edges[cut].ravel()] = True
     in_band = boundary.copy()
+
+    def grow_ring():
+        touched = in_band[edges[:, 0]] | in_band[edges[:, 1]]
+        in_band[edges[touched].ravel()] = True
+
     for _ in range(2):  # grow by two rings: the fold ridge lies just inside the boundary
-        grow = in_band[edges[:, 0]] | in_band[edges[:, 1]]
-        in_band[edges[grow].ravel()] = True
+        grow_ring()
     for extra in range(7):
         band_faces = np.nonzero(in_band[faces].all(1))[0]
         fc = x[faces[band_faces]].mean(1) - c
@@ -161,14 +165,13 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
         nb = int(np.clip(len(band_faces) // 12, 16, 96))
         bins = ((f_phi + np.pi) / (2 * np.pi) * nb).astype(int) % nb
         wsum = np.bincount(bins, weights=w, minlength=nb)
-        if (wsum > 0).sum() >= 8:
+        if (wsum > 0).sum() >= 8 or extra == 6:
             break
         # No positively curved face around the region's boundary: delta put it on the inner
         # slope of a deep depression, below the rim (10,242-vertex fvk 86390 state at dV/V 0.657:
         # delta 0.44 R, 14 of 1,462 band faces convex). Widen the band ring by ring (at most 6)
         # until it reaches the rim's ridge; until solver 0.6.1 such a state read `spherical`.
-        grow = in_band[edges[:, 0]] | in_band[edges[:, 1]]
-        in_band[edges[grow].ravel()] = True
+        grow_ring()
     rho_bin = np.bincount(bins, weights=w * f_rho, minlength=nb) / np.maximum(wsum, 1e-300)
     # The rim as a curve in the meridian planes, (rho, z) per azimuth: its face-on radius alone
     # hides an undulation near the equator, where the rim moves along z (d rho = cos(theta) R d theta).
