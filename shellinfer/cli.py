@@ -70,6 +70,23 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("shellinfer: interrupted\n")
         return 130
+    except Exception as exc:
+        # An interrupt raised inside a callback from compiled code (numba, a sparse solver)
+        # arrives wrapped, e.g. as SystemError with the KeyboardInterrupt as its context.
+        if _caused_by_interrupt(exc):
+            sys.stderr.write("shellinfer: interrupted\n")
+            return 130
+        raise
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 if __name__ == "__main__":  # pragma: no cover

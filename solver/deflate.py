@@ -22,6 +22,7 @@ import numpy as np
 from .material import Material
 from .model import ShellModel
 from .checkpoint import CheckpointError, DeflationCheckpoint, check_fingerprint, run_fingerprint
+from .interrupt import StopRequest
 from .newton import NewtonSettings, NewtonSolver
 from .observe import observe_shape
 from .energy import bending
@@ -154,17 +155,20 @@ def mirror_buckled(model: ShellModel, v_target: float, axis: np.ndarray) -> np.n
 
 
 def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings(), *,
-            on_equilibrium=None, t_start=None, on_checkpoint=None, resume: DeflationCheckpoint | None = None):
+            on_equilibrium=None, t_start=None, on_checkpoint=None, resume: DeflationCheckpoint | None = None,
+            stop: StopRequest | None = None):
     """Run the deflation. ``on_equilibrium(record, x)`` is called after every equilibrium
     (for incremental writing and progress); ``on_checkpoint(checkpoint)`` after it with the
     loop's whole state (checkpoint.py; the caller decides what to save). ``resume``: continue
     from such a checkpoint instead of starting at the rest sphere (CheckpointError if it was
-    written for another run). Returns (records, stop_reason, solver)."""
+    written for another run). ``stop``: a StopRequest (interrupt.py) checked at the start of every
+    Newton iteration, which then raises KeyboardInterrupt. Returns (records, stop_reason, solver)."""
     if t_start is None:
         t_start = time.perf_counter() - (resume.elapsed_seconds if resume is not None else 0.0)
     mat: Material = model.material
     rng = np.random.default_rng(settings.seed)
     solver = NewtonSolver(model, settings.newton)
+    solver.stop_check = stop.check if stop is not None else None
     V0 = model.volume0
     fingerprint = run_fingerprint(model, settings) if (on_checkpoint is not None or resume is not None) else None
     resumes = ()
@@ -411,6 +415,7 @@ def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float
     if settings.fold_probe_coarse_vertices and settings.fold_probe_coarse_vertices < len(g.x0):
         coarse = build_model(model.material, settings.fold_probe_coarse_vertices, model.bending_form)
         coarse_solver = NewtonSolver(coarse, solver.settings)
+        coarse_solver.stop_check = solver.stop_check
     x0_start = (coarse if coarse is not None else model).geometry.x0
     deficit = model.volume0 - v_target
     spin = float(rng.uniform(0.0, 2 * np.pi))

@@ -98,6 +98,9 @@ class NewtonSolver:
         self._free_mask[self.pinned] = False
         self.h = g.mean_edge_length
         self._mu_pd = None     # last shift that made the tangent-space Hessian positive
+        # Called at the start of every iteration; raises KeyboardInterrupt on a requested stop
+        # (interrupt.py). None: never.
+        self.stop_check = None
         self._eigvec = None
         self.iterations = 0
         self.escapes = 0
@@ -350,11 +353,15 @@ class NewtonSolver:
         n_neg = None
         trust = s.max_step_edges
         damped = 0  # consecutive iterations in the regularised (saddle) regime
+        reshifted = False  # the shift was searched afresh after a failed line search
+        inherited = False
         # (solve, n_negative, x) of the factorisation behind a short full Newton step just taken
         # from a stable iterate: its end point is first checked with the gradient alone (a
         # fraction of the derivatives' cost, no factorisation), keeping that inertia (module doc).
         behind = None
         for it in range(1, max_iter + 1):
+            if self.stop_check is not None:
+                self.stop_check()
             if behind is not None:
                 solve_b, n_neg_b, x_b = behind
                 behind = None
@@ -436,6 +443,7 @@ class NewtonSolver:
                     x = xn
                     continue
             if saddle:
+                inherited = self._mu_pd is not None
                 solve, mu = self._positive_shift(a_data, gV, 0.0, scale)
                 damped += 1
             else:
@@ -462,9 +470,22 @@ class NewtonSolver:
                 if not saddle:
                     x = x + d  # no measurable descent: the energy change is at roundoff level
                     continue
+                if inherited and not reshifted:
+                    # The shift search started from a carried-over shift (earlier iterations, or an
+                    # earlier attempt's divergence) that can be orders too large: the step is then
+                    # below the energy's round-off and no backtracking finds descent. Search the
+                    # shift afresh once before giving up (at most once per successful step).
+                    self._mu_pd = None
+                    reshifted = True
+                    continue
                 break
+            reshifted = False
             x = x_new
         self.iterations += it
+        # A failed attempt's shift (x4 per failed shortcut step, up to 6^30 x per inertia search)
+        # must not seed the next attempt's: measured, it made every retry after a divergence stop
+        # at iteration 2 (a vanishing step) and truncated stiff runs (docs/solver.md).
+        self._mu_pd = None
         return Equilibrium(x, lam, False, None, n_neg, it, escapes, res, hold_force, pin_reaction)
 
     def _stationarity(self, x, gE, V, gV1, v_target):

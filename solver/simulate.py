@@ -20,6 +20,7 @@ from . import __version__
 from ._io import atomic_write, json_default
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .deflate import DeflationSettings, EquilibriumRecord, deflate, transitions
+from .interrupt import deferred_stop
 from .linalg import backend_name
 from .material import Material
 from .mesh import default_vertices, icosphere_subdivisions, ICOSPHERE_VERTICES
@@ -172,8 +173,11 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
         out.mkdir(parents=True, exist_ok=True)
     solver = None
     try:
-        recs, stop, solver = deflate(model, settings, on_equilibrium=on_eq, t_start=t0, resume=start,
-                                     on_checkpoint=on_checkpoint if out is not None else None)
+        # Signals during the deflation stop it at the next Newton iteration (interrupt.py), so that
+        # the checkpoint below is saved even when the signal lands inside compiled code.
+        with deferred_stop() as request:
+            recs, stop, solver = deflate(model, settings, on_equilibrium=on_eq, t_start=t0, resume=start,
+                                         on_checkpoint=on_checkpoint if out is not None else None, stop=request)
     except CheckpointError as e:
         raise CheckpointError(f"{ckpt_path}: {e}") from None
     except KeyboardInterrupt:

@@ -126,3 +126,40 @@ def test_gradient_first_check_finds_the_same_equilibrium():
         assert a.lam == pytest.approx(b.lam, rel=1e-7)
         assert np.abs(a.x - b.x).max() < 1e-7
         assert a.n_negative == b.n_negative and a.residual < 1e-6
+
+
+def _shrunk_sphere(model, dv):
+    """A slightly perturbed sphere shrunk to dV/V = dv, far beyond the first buckling: a saddle
+    whose tangent-space Hessian needs the regularising shift."""
+    rng = np.random.default_rng(1)
+    x = model.geometry.x0 * (1 - dv) ** (1 / 3)
+    return x + 1e-3 * model.geometry.mean_edge_length * rng.standard_normal(x.shape)
+
+
+def test_a_carried_over_shift_neither_stalls_the_solve_nor_outlives_a_failed_attempt():
+    """The regularising shift of the saddle regime is carried from solve to solve as the next
+    search's start. A huge one (a divergent attempt's: up to 6^30 x per inertia search) made the
+    step vanish below the energy's round-off; until solver 0.7.1 the attempt then stopped at its
+    first saddle iteration and left the shift to the next attempt, which stopped the same way
+    (measured here: 1e20 -> unconverged after 1 iteration, shift left at 2.5e19; a stiff table
+    run was truncated so). Now the shift is searched afresh when it gives no descent, and a
+    failed attempt leaves none behind: the next attempt is the fresh solver's."""
+    model = build_model(Material(2000, 0.3), 642)
+    v_t = model.volume0 * (1 - 0.15)
+    fresh = NewtonSolver(model)
+    x = fresh.project(_shrunk_sphere(model, 0.15), v_t)
+    ref = fresh.solve(x, v_t, np.random.default_rng(0))
+    assert ref.converged and ref.stable
+
+    solver = NewtonSolver(model)
+    solver._mu_pd = 1e20
+    eq = solver.solve(x, v_t, np.random.default_rng(0))
+    assert eq.converged and eq.stable and eq.residual < 1e-6
+
+    solver = NewtonSolver(model)
+    solver._mu_pd = 1e20
+    failed = solver.solve(x, v_t, np.random.default_rng(0), max_iter=2)
+    assert not failed.converged
+    again = solver.solve(x, v_t, np.random.default_rng(0))
+    assert again.converged and again.iterations == ref.iterations
+    assert model.energy(again.x) == pytest.approx(model.energy(ref.x), rel=1e-12)
