@@ -51,7 +51,10 @@ def export_mesh(path: Path, x: np.ndarray, faces: np.ndarray):
 def versions() -> dict:
     import importlib.metadata as md
 
-    out = {"python": platform.python_version(), "shellinfer_solver": __version__}
+    import os
+
+    out = {"python": platform.python_version(), "shellinfer_solver": __version__,
+           "mkl_cbwr": os.environ.get("MKL_CBWR")}  # MKL's reproducibility mode (linalg.py)
     for pkg in ("numpy", "scipy", "trimesh", "numba", "pypardiso", "mkl", "pandas"):
         try:
             out[pkg] = md.version(pkg)
