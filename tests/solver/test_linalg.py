@@ -46,11 +46,10 @@ def test_reused_analysis_matches_dense_solves():
     assert kkt.analyses == 2
 
 
-@pytest.mark.skipif(__import__("os").environ.get("MKL_CBWR") in (None, "OFF", "BRANCH_OFF"),
-                    reason="MKL's reproducibility mode switched off by the user")
 def test_repeated_factorisations_agree_bitwise():
     """MKL_CBWR (set by linalg.py): the threaded factorisation is repeatable, so a seeded run is
-    (measured without it, 2,562 vertices, two threads: 8.5e-16 apart in 5 of 6 processes)."""
+    (measured with MKL_CBWR unset, 2,562 vertices, two threads: 8.5e-16 apart in 9 of 10 processes;
+    with any value set, even OFF, bitwise equal in all 14 tried)."""
     m = build_model(Material(60600, 0.5), 2562)
     solver = NewtonSolver(m)
     rng = np.random.default_rng(0)
