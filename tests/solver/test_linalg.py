@@ -48,7 +48,7 @@ def test_reused_analysis_matches_dense_solves():
 
 def test_repeated_factorisations_agree_bitwise():
     """MKL_CBWR (set by linalg.py): the threaded factorisation is repeatable, so a seeded run is
-    (measured with MKL_CBWR unset, 2,562 vertices, two threads: 8.5e-16 apart in 9 of 10 processes;
+    (measured with MKL_CBWR unset, 2,562 vertices, two threads: 8.5e-16 apart in 8 of 8 processes;
     with any value set, even OFF, bitwise equal in all 14 tried)."""
     m = build_model(Material(60600, 0.5), 2562)
     solver = NewtonSolver(m)
