@@ -25,12 +25,14 @@ import scipy.sparse as sp
 
 log = logging.getLogger(__name__)
 
-# MKL's conditional numerical reproducibility: without it PARDISO's threaded factorisation is not
+# MKL's conditional numerical reproducibility. Without it PARDISO's threaded factorisation is not
 # bitwise repeatable (measured: the same KKT solve, 2,562 vertices, two threads, differed by 8.5e-16
-# in 8 of 8 processes, 2 of 4 with MKL_DYNAMIC=FALSE, 0 of 14 with MKL_CBWR set to any value; a fold-probe relaxation from a sharp crease then ended on another branch in 1
-# of 5 test runs). With it repeated solves agree bitwise and a factorisation at 10,242 vertices was
-# not slower (1.23-1.42 s against 1.47-1.78 s, two other processes beside). Set before MKL loads;
-# a user's own MKL_CBWR is kept. Recorded in the run summary (simulate.versions).
+# between calls in 8 of 8 processes, in 2 of 4 with MKL_DYNAMIC=FALSE, in 0 of 14 with MKL_CBWR set
+# to any value), and a relaxation from far away (a fold probe's sharp crease) can then end on another
+# branch: the likely cause of a fold-probe test failing in 1 of 5 full test runs. With it a seeded run
+# is repeatable on one machine, and a factorisation at 10,242 vertices was not slower (1.23-1.42 s
+# against 1.47-1.78 s, two other processes beside). Set before MKL loads; a user's own value is kept
+# and recorded in the run summary (simulate.versions).
 os.environ.setdefault("MKL_CBWR", "AUTO")
 
 try:  # optional fast path (MKL)
