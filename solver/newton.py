@@ -483,8 +483,8 @@ class NewtonSolver:
             x = x_new
         self.iterations += it
         # A failed attempt's shift (x4 per failed shortcut step, up to 6^30 x per inertia search)
-        # must not seed the next attempt's: measured, it made every retry after a divergence stop
-        # at iteration 2 (a vanishing step) and truncated stiff runs (docs/solver.md).
+        # must not seed the next attempt's: in table runs every retry after a divergence then
+        # stopped at iteration 2 (a vanishing step), truncating them (docs/solver.md; test_newton).
         self._mu_pd = None
         return Equilibrium(x, lam, False, None, n_neg, it, escapes, res, hold_force, pin_reaction)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import platform
 import time
 from dataclasses import asdict, dataclass
@@ -50,8 +51,6 @@ def export_mesh(path: Path, x: np.ndarray, faces: np.ndarray):
 
 def versions() -> dict:
     import importlib.metadata as md
-
-    import os
 
     out = {"python": platform.python_version(), "shellinfer_solver": __version__,
            "mkl_cbwr": os.environ.get("MKL_CBWR")}  # MKL's reproducibility mode (linalg.py)
