@@ -162,7 +162,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
     loop's whole state (checkpoint.py; the caller decides what to save). ``resume``: continue
     from such a checkpoint instead of starting at the rest sphere (CheckpointError if it was
     written for another run). ``stop``: a StopRequest (interrupt.py) checked at the start of every
-    Newton iteration, which then raises KeyboardInterrupt. Returns (records, stop_reason, solver)."""
+    Newton iteration and between a shift search's factorisations, which then raise KeyboardInterrupt. Returns (records, stop_reason, solver)."""
     if t_start is None:
         t_start = time.perf_counter() - (resume.elapsed_seconds if resume is not None else 0.0)
     mat: Material = model.material

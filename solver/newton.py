@@ -292,6 +292,8 @@ class NewtonSolver:
         constraint gradients (n, k)."""
         mu = max(mu0, self._mu_pd / 4.0) if self._mu_pd else 1e-6 * scale
         for _ in range(30):
+            if self.stop_check is not None:
+                self.stop_check()  # up to 30 factorisations: minutes at 10,242 vertices under load
             solve, n_neg = self.kkt.factor(a_data, gV, mu)
             if n_neg == gV.shape[1]:
                 self._mu_pd = mu
