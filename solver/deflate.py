@@ -167,8 +167,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         t_start = time.perf_counter() - (resume.elapsed_seconds if resume is not None else 0.0)
     mat: Material = model.material
     rng = np.random.default_rng(settings.seed)
-    solver = NewtonSolver(model, settings.newton)
-    solver.stop_check = stop.check if stop is not None else None
+    solver = NewtonSolver(model, settings.newton, stop_check=stop.check if stop is not None else None)
     V0 = model.volume0
     fingerprint = run_fingerprint(model, settings) if (on_checkpoint is not None or resume is not None) else None
     resumes = ()
@@ -414,8 +413,7 @@ def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float
     coarse = None
     if settings.fold_probe_coarse_vertices and settings.fold_probe_coarse_vertices < len(g.x0):
         coarse = build_model(model.material, settings.fold_probe_coarse_vertices, model.bending_form)
-        coarse_solver = NewtonSolver(coarse, solver.settings)
-        coarse_solver.stop_check = solver.stop_check
+        coarse_solver = NewtonSolver(coarse, solver.settings, stop_check=solver.stop_check)
     x0_start = (coarse if coarse is not None else model).geometry.x0
     deficit = model.volume0 - v_target
     spin = float(rng.uniform(0.0, 2 * np.pi))

@@ -7,8 +7,8 @@ result with an exception set``, so the caller that would save the run's checkpoi
 (measured on a fresh virtual environment: SIGTERM a few seconds after the first checkpoint landed
 in ``_numba_unpickle``). During a deflation the handler therefore only records the request;
 ``StopRequest.check`` raises ``KeyboardInterrupt`` where the Newton loop can stop cleanly (at the
-start of an iteration and between the factorisations of a shift search, one factorisation apart). A second signal of the same run raises at
-once, as before, for a user who will not wait.
+start of an iteration and between the factorisations of a shift search, one factorisation apart).
+A second signal of the same run raises at once, as before, for a user who will not wait.
 """
 
 from __future__ import annotations

@@ -82,7 +82,7 @@ class NewtonSolver:
     """Reused across the equilibria of one deflation (pattern, factorisation workspace,
     vertex areas, counters for the benchmark)."""
 
-    def __init__(self, model: ShellModel, settings: NewtonSettings = NewtonSettings()):
+    def __init__(self, model: ShellModel, settings: NewtonSettings = NewtonSettings(), stop_check=None):
         self.model = model
         self.settings = settings
         g = model.geometry
@@ -98,9 +98,9 @@ class NewtonSolver:
         self._free_mask[self.pinned] = False
         self.h = g.mean_edge_length
         self._mu_pd = None     # last shift that made the tangent-space Hessian positive
-        # Called at the start of every iteration; raises KeyboardInterrupt on a requested stop
-        # (interrupt.py). None: never.
-        self.stop_check = None
+        # Called at the start of every iteration and before each factorisation of a shift search;
+        # raises KeyboardInterrupt on a requested stop (interrupt.py). None: never.
+        self.stop_check = stop_check
         self._eigvec = None
         self.iterations = 0
         self.escapes = 0
