@@ -4,7 +4,7 @@ equilibrium. Needs numpy, scipy, trimesh (numba, pypardiso optional); no cv2, em
 matplotlib.
 """
 
-__version__ = "0.7.1"
+__version__ = "0.7.2"
 
 from .material import Material, PhysicalScale  # noqa: E402
 from .simulate import SimulationResult, simulate  # noqa: E402

@@ -26,7 +26,7 @@ from .interrupt import StopRequest
 from .newton import NewtonSettings, NewtonSolver
 from .observe import observe_shape
 from .energy import bending
-from .mesh import axis_frame, perturb
+from .mesh import axis_frame, hinge_angles, perturb
 
 log = logging.getLogger(__name__)
 
@@ -103,6 +103,12 @@ class EquilibriumRecord:
     converged: bool
     wall_seconds: float
     event: str = ""                # protocol action here: "W4 -> W6 (dE -2.31)" (fold probe), "hold released ..."
+    # Mesh resolution (solver 0.7.2; NaN / -1 in records of earlier versions): the largest dihedral
+    # angle between adjacent faces, and the edges whose faces are folded past 90 deg onto each other
+    # (unresolved by the mesh: the midedge bending energy saturates there, mesh.hinge_angles). The
+    # rest sphere: 1.4 deg at 10,242 vertices.
+    hinge_angle_max_deg: float = float("nan")
+    folded_edges: int = -1
 
 
 def observe(model: ShellModel, x: np.ndarray):
@@ -175,6 +181,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
     def record(step, dv, eq, event=""):
         et = model.energy_terms(eq.x)
         ob = observe(model, eq.x)
+        theta = hinge_angles(eq.x, model.geometry.faces, model.geometry.opposite)
         rec = EquilibriumRecord(
             step=step, dv_over_v=dv, pressure_over_landau=-eq.lam / mat.landau_pressure, pressure=-eq.lam,
             energy_stretch=et["stretch"], energy_bend=et["bend"], energy_surface=et["surface"],
@@ -184,7 +191,8 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             depth_over_r=ob.depth_over_r, stable=eq.stable, newton_iterations=eq.iterations,
             escapes=eq.escapes, residual=eq.residual, hold_force=eq.hold_force,
             pin_reaction=eq.pin_reaction, converged=eq.converged,
-            wall_seconds=time.perf_counter() - t_start, event=event)
+            wall_seconds=time.perf_counter() - t_start, hinge_angle_max_deg=float(np.degrees(theta.max())),
+            folded_edges=int(np.count_nonzero(theta > np.pi / 2)) // 2, event=event)
         records.append(rec)
         if on_equilibrium is not None:
             on_equilibrium(rec, eq.x)
@@ -275,6 +283,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             step /= 2
             log.info("no convergence at dV/V = %.4f (residual %.2e after %d iterations, %d escapes): "
                      "halving the step to %.2e", dv_new, eq.residual, eq.iterations, eq.escapes, step)
+            checkpoint()  # with the halved step: a resume does not repeat the failed attempt
             continue
         event = event_b
         if (settings.hold_release is not None and solver.hold is not None and not spherical

@@ -127,6 +127,24 @@ def build_reference(vertices: int) -> ReferenceGeometry:
     )
 
 
+def hinge_angles(x: np.ndarray, faces: np.ndarray, opposite: np.ndarray) -> np.ndarray:
+    """Dihedral angle theta (radians) between each face and its neighbour across the edge opposite
+    local vertex i, (F, 3): 0 for coplanar faces, pi for a pair folded flat onto itself. Every
+    edge appears twice (once from each face). The midedge bending energy depends on theta through
+    s = h sin(theta / 2) (energy/bending.py), which saturates at pi, where the midedge normal
+    (the normalised mean of the two face normals) is undefined: a fold of the mesh costs bounded
+    energy, and a pair driven to theta = pi makes the Newton system singular (docs/solver.md)."""
+    n = np.cross(x[faces[:, 1]] - x[faces[:, 0]], x[faces[:, 2]] - x[faces[:, 0]])
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    theta = np.empty(faces.shape, dtype=float)
+    for i in range(3):
+        a, b, y = faces[:, (i + 1) % 3], faces[:, (i + 2) % 3], opposite[:, i]
+        m = np.cross(x[a] - x[b], x[y] - x[b])  # the neighbour (b, a, y), same orientation
+        m /= np.linalg.norm(m, axis=1)[:, None]
+        theta[:, i] = np.arccos(np.clip(np.einsum("ij,ij->i", n, m), -1.0, 1.0))
+    return theta
+
+
 def gauge_dofs(x0: np.ndarray) -> np.ndarray:
     """Six DOFs whose fixing removes the rigid motions (a gauge choice, not a load):
     all of vertex a (north pole), x and y of vertex b (south pole), y of vertex c (on the

@@ -44,7 +44,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .linalg import BorderedPattern, KKTSolver, lowest_projected_eigenpair
-from .mesh import axis_frame, gauge_dofs
+from .mesh import axis_frame, gauge_dofs, hinge_angles
 from .model import ShellModel
 
 log = logging.getLogger(__name__)
@@ -62,6 +62,17 @@ class NewtonSettings:
     backend: str = "auto"        # "auto" (PARDISO if installed) or "scipy"
     check_gradient_first: bool = True  # after a short full Newton step: gradient-only convergence check
     gradient_first_max_step: float = 0.05  # (edges) longest vertex move of that step
+    # (edges) longest vertex move taken without the energy check (solver 0.7.2): a full Newton step
+    # in the local regime, or a step whose line search found no descent (round-off). Longer ones go
+    # through the line search, or end the attempt.
+    unchecked_step_edges: float = 0.5
+    # Folded flat (solver 0.7.2): stop the attempt after this many consecutive iterations away from
+    # the local regime (residual > 1e-2) with a pair of faces folded beyond flat_fold_deg: there the
+    # midedge normal is undefined and the Newton system singular, the residual stalls (measured:
+    # 11-14 x DeltaP_Landau over 200 iterations, 30 min at 10,242 vertices; docs/solver.md "Folded
+    # faces") and the attempt would only run into max_iter.
+    flat_fold_deg: float = 178.0
+    flat_fold_iterations: int = 10
 
 
 @dataclass
@@ -361,6 +372,7 @@ class NewtonSolver:
         # from a stable iterate: its end point is first checked with the gradient alone (a
         # fraction of the derivatives' cost, no factorisation), keeping that inertia (module doc).
         behind = None
+        flat = 0  # consecutive iterations with a pair of faces folded flat (settings)
         for it in range(1, max_iter + 1):
             if self.stop_check is not None:
                 self.stop_check()
@@ -384,6 +396,13 @@ class NewtonSolver:
             gV, c, mult, r, res, hold_force, pin_reaction = self._stationarity(x, gE, V, gV1, v_target)
             k = gV.shape[1]
             lam = float(mult[0])
+            if res > 1e-2:
+                theta_max = np.degrees(hinge_angles(x, model.geometry.faces, model.geometry.opposite).max())
+                flat = flat + 1 if theta_max > s.flat_fold_deg else 0
+                if flat >= s.flat_fold_iterations:
+                    log.info("attempt stopped: faces folded flat (hinge angle %.2f deg) for %d iterations, "
+                             "residual %.3g", theta_max, flat, res)
+                    break
             a_data = HE.data - lam * HV.data
             scale = float(np.abs(HE.diagonal()).mean())
             if damped and damped % 4 and res > 1e-2 and self._mu_pd:
@@ -453,13 +472,14 @@ class NewtonSolver:
             d = solve(np.concatenate([-r, -c]))[:n].reshape(x.shape)
             if not np.all(np.isfinite(d)):
                 break
-            if not saddle and res < 1e-2:
+            d_max = np.linalg.norm(d, axis=1).max()
+            if not saddle and res < 1e-2 and d_max <= s.unchecked_step_edges * self.h:
                 x_f, x = x, x + d  # local Newton regime: full steps, quadratic convergence
                 # Not on the spherical branch (its loss of stability is the first buckling, read
                 # exactly where it happens), and only after a short step: the inertia must be the
                 # new point's too.
                 if (n_neg is not None and s.check_gradient_first and not stop_on_saddle
-                        and np.linalg.norm(d, axis=1).max() < s.gradient_first_max_step * self.h):
+                        and d_max < s.gradient_first_max_step * self.h):
                     behind = (solve, n_neg, x_f)
                 continue
             # Positive on the tangent space: the Newton step is a descent direction; only a
@@ -470,8 +490,16 @@ class NewtonSolver:
             log.debug("it %d res %.2e saddle %s n_neg %s mu %.3g trust %.2f ok %s", it, res, saddle, n_neg, mu, trust, ok)
             if not ok:
                 if not saddle:
-                    x = x + d  # no measurable descent: the energy change is at roundoff level
-                    continue
+                    if d_max <= s.unchecked_step_edges * self.h:
+                        x = x + d  # no measurable descent: the energy change is at round-off level
+                        continue
+                    # A long step with no descent although the tangent inertia is right: the
+                    # factorisation is near-singular (a mode just inside the neutral tolerance).
+                    # Until 0.7.2 it was taken unchecked; at fvk 86390 such a jump sent the energy
+                    # from ~240 to 5.8e4 and the attempt into a degenerate mesh (docs/solver.md).
+                    log.info("no descent along a %.3g-edge Newton step (residual %.2e): attempt stopped",
+                             d_max / self.h, res)
+                    break
                 if inherited and not reshifted:
                     # The shift search started from a carried-over shift (earlier iterations, or an
                     # earlier attempt's divergence) that can be orders too large: the step is then
