@@ -41,8 +41,25 @@ def _none_float(value):
     return np.nan if value is None else float(value)
 
 
+def _first_folded_dv(traj: pd.DataFrame) -> float:
+    """DeltaV/V of the run's first converged equilibrium with faces folded onto each other
+    (``folded_edges`` > 0, recorded from solver 0.7.2: the mesh does not resolve that state, and
+    the states deflated from it descend from it; docs/solver.md "Folded faces"). inf: none, or
+    not recorded (older runs: -1 or no column)."""
+    if "folded_edges" not in traj.columns:
+        return np.inf
+    folded = traj[traj["converged"] & (traj["folded_edges"].fillna(-1) > 0)]
+    return float(folded["dv_over_v"].min()) if len(folded) else np.inf
+
+
+def _resolved(traj: pd.DataFrame) -> pd.DataFrame:
+    """Converged equilibria before the first folded one, by DeltaV/V."""
+    return traj[traj["converged"] & (traj["dv_over_v"] < _first_folded_dv(traj))].sort_values(
+        "dv_over_v", kind="stable")
+
+
 def _converged_rows(traj: pd.DataFrame) -> pd.DataFrame:
-    rows = traj[traj["converged"]].sort_values("dv_over_v", kind="stable")
+    rows = _resolved(traj)
     if len(rows) == 0 or rows["dv_over_v"].iloc[0] > 1e-12:
         # The rest sphere (DeltaV = 0) is an exact equilibrium: zero pressure, spherical, stress-free.
         rest = {c: [np.nan] for c in rows.columns}
@@ -55,7 +72,7 @@ def run_row(stored) -> dict:
     """Per-run observables of :data:`RUNS_COLUMNS` from a verified :class:`StoredRun`."""
     spec, traj, record = stored.spec, stored.trajectory, stored.record
     summary = record["summary"]
-    conv = traj[traj["converged"]].sort_values("dv_over_v", kind="stable")
+    conv = _resolved(traj)
     lo, hi = FOLDS_DEFLATED_RANGE
     window = conv[(conv["state"] == "polygonal") & conv["dv_over_v"].between(lo, hi)]["folds"].to_numpy(float)
     states = conv["state"].to_numpy()
@@ -75,6 +92,7 @@ def run_row(stored) -> dict:
         "steps": int(len(traj)),
         "dv_over_v_reached": float(conv["dv_over_v"].max()) if len(conv) else 0.0,
         "n_unconverged": int((~traj["converged"]).sum()),
+        "folded_from_dv_over_v": _first_folded_dv(traj) if "folded_edges" in traj.columns else np.nan,
         "n_multi": int((traj["state"] == "multi").sum()),
         "buckle1_dv_over_v": _none_float(summary.get("buckle1_dv_over_v")),
         "buckle1_pressure_over_landau": _none_float(summary.get("buckle1_pressure_over_landau")),

@@ -25,3 +25,23 @@ def test_spherical_after_buckling_is_an_observer_failure():
     _, _, state, rim = _resample_run(rows, np.array([0.0, 0.2, 0.4, 0.6, 0.8]))
     assert list(state) == ["spherical", "axisymmetric", "polygonal", "polygonal", "polygonal"]
     assert np.isfinite(rim[3:]).all()
+
+
+def test_a_run_is_used_up_to_its_first_state_with_folded_faces():
+    """From solver 0.7.2 a trajectory records ``folded_edges`` (faces folded onto each other: the
+    mesh does not resolve the state). That equilibrium and the deeper ones are left out; older
+    runs (-1, or no column) are used whole."""
+    from shellinfer.tables.assemble import _converged_rows, _first_folded_dv
+
+    rows = _rows(["spherical", "axisymmetric", "polygonal", "polygonal", "polygonal"])
+    rows["converged"] = True
+    rows["folds"] = [0, 0, 4, 4, 3]
+    assert _first_folded_dv(rows) == np.inf and len(_converged_rows(rows)) == 5
+    rows["folded_edges"] = [-1, -1, -1, -1, -1]
+    assert _first_folded_dv(rows) == np.inf and len(_converged_rows(rows)) == 5
+    rows["folded_edges"] = [0, 0, 0, 12, 0]  # the last one unfolded again: still downstream of a fold
+    assert _first_folded_dv(rows) == rows["dv_over_v"].iloc[3]
+    used = _converged_rows(rows)
+    assert list(used["dv_over_v"]) == list(rows["dv_over_v"].iloc[:3])
+    cov, _, _, _ = _resample_run(used, np.array([0.0, 0.4, 0.6, 0.8]))
+    assert list(cov) == [True, True, False, False]
