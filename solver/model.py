@@ -42,8 +42,11 @@ class ShellModel:
     s0: np.ndarray          # (F, 3) rest hinge scalars
     K_bend: np.ndarray      # (F, 3, 3)
     volume0: float
+    hinge: str = "sin"      # midedge hinge scalar, energy/bending.py HINGES ("tan": bending form koiter-tan)
 
-    bending_form = "koiter"
+    @property
+    def bending_form(self) -> str:
+        return "koiter" if self.hinge == "sin" else "koiter-tan"
 
     @property
     def n_dof(self) -> int:
@@ -65,7 +68,7 @@ class ShellModel:
         g = self.geometry
         faces = g.faces
         e_s = stretching.energy(x, faces, self.alpha0, self.C_stretch)
-        e_k = bending.energy(x, g.stencil, self.s0, self.K_bend)
+        e_k = bending.energy(x, g.stencil, self.s0, self.K_bend, self.hinge)
         c = bending.mean_curvature(x, g.stencil, faces)
         area = 0.5 * np.linalg.norm(np.cross(x[faces[:, 1]] - x[faces[:, 0]], x[faces[:, 2]] - x[faces[:, 0]]), axis=1)
         m = self.material
@@ -76,7 +79,7 @@ class ShellModel:
     def energy(self, x: np.ndarray) -> float:
         g = self.geometry
         return (stretching.energy(x, g.faces, self.alpha0, self.C_stretch)
-                + bending.energy(x, g.stencil, self.s0, self.K_bend))
+                + bending.energy(x, g.stencil, self.s0, self.K_bend, self.hinge))
 
     def volume(self, x: np.ndarray) -> float:
         return volume.volume(x, self.geometry.faces)
@@ -109,7 +112,8 @@ class ShellModel:
         g = self.geometry
         F = len(g.faces)
         e_s, gs, hs = stretching.energy_grad_hess(x, g.faces, self.alpha0, self.C_stretch, hessian=hessian)
-        e_b, gb, hb = bending.energy_grad_hess(x, g.stencil, self.s0, self.K_bend, hessian=hessian)
+        e_b, gb, hb = bending.energy_grad_hess(x, g.stencil, self.s0, self.K_bend, hessian=hessian,
+                                               hinge=self.hinge)
         V, gv, hv = volume.volume_grad_hess(x, g.faces, hessian=hessian)
         loc = gb.copy()
         loc[:, :9] += gs
@@ -201,6 +205,8 @@ class CotangentShellModel(ShellModel):
 # The minimisable bending forms and how a run's provenance names them.
 BENDING_FORMS = {
     "koiter": "midedge Koiter bending (SPEC 2)",
+    "koiter-tan": "midedge Koiter bending with tan(theta/2) hinge scalars (the same continuum energy; "
+                  "diverges when faces fold onto each other)",
     "cotangent": "vertex-form bending on the cotangent mean-curvature vector, mixed Voronoi areas (SPEC 2)",
     "cotangent-perp": "vertex-form bending on the normal part of the cotangent mean-curvature vector "
                       "(Surface Evolver's star_perp form), mixed Voronoi areas",
@@ -209,7 +215,9 @@ BENDING_FORMS = {
 
 def build_model(material: Material, vertices: int, bending_form: str = "koiter") -> ShellModel:
     """The discrete shell on the icosphere nearest ``vertices``; ``bending_form`` 'koiter'
-    (midedge Koiter energy, the default), 'cotangent' (the paper's vertex form with the whole
+    (midedge Koiter energy, the default), 'koiter-tan' (the same with the hinge scalar
+    h tan(theta/2) instead of h sin(theta/2): equal to first order, so the same continuum limit,
+    but a fold of the mesh costs unbounded energy), 'cotangent' (the paper's vertex form with the whole
     mean-curvature vector) or 'cotangent-perp' (its normal part only, as Surface Evolver's
     star_perp_sq_mean_curvature; has spurious mesh modes, for comparison only)."""
     if bending_form not in BENDING_FORMS:
@@ -221,10 +229,11 @@ def build_model(material: Material, vertices: int, bending_form: str = "koiter")
     alpha0 = np.stack([a0[:, 0, 0], a0[:, 1, 1], a0[:, 0, 1]], axis=1)
     C = stretching.stiffness(t, S, area0, material.stretch_modulus, material.poisson)
     K = bending.stiffness(t, S, area0, material.poisson, material.bending_modulus)
-    s0 = bending.hinge_scalars(geom.x0, geom.stencil)
+    hinge = "tan" if bending_form == "koiter-tan" else "sin"
+    s0 = bending.hinge_scalars(geom.x0, geom.stencil, hinge)
     common = dict(geometry=geom, material=material, alpha0=alpha0, area0=area0, C_stretch=C,
                   s0=s0, K_bend=K, volume0=volume.volume(geom.x0, geom.faces))
     if bending_form.startswith("cotangent"):
         return CotangentShellModel(**common, pattern=cotangent.build_star_pattern(geom.faces, geom.n_vertices),
                                    perp=bending_form == "cotangent-perp")
-    return ShellModel(**common)
+    return ShellModel(**common, hinge=hinge)

@@ -36,8 +36,9 @@ def register(subparsers):
     p.add_argument("--hold-release", type=float, default=None, metavar="F",
                    help="re-solve without the dimple hold (and re-anchor it) whenever its reaction exceeds F "
                         "times |DeltaP| (e.g. 0.05; default: never)")
-    p.add_argument("--bending", choices=("koiter", "cotangent", "cotangent-perp"), default="koiter",
-                   help="minimised bending energy: koiter (midedge discrete Koiter, default), cotangent (the "
+    p.add_argument("--bending", choices=("koiter", "koiter-tan", "cotangent", "cotangent-perp"), default="koiter",
+                   help="minimised bending energy: koiter (midedge discrete Koiter, default), koiter-tan (the "
+                        "same with tan(theta/2) hinges: a fold of the mesh costs unbounded energy), cotangent (the "
                         "paper's vertex form on the cotangent mean-curvature vector) or cotangent-perp (its "
                         "normal part only, Surface Evolver's star_perp form: has spurious mesh modes)")
     p.add_argument("--linear-solver", choices=("auto", "scipy"), default="auto",

@@ -28,17 +28,33 @@ import numpy as np
 try:  # compiled per-element kernels (~20x faster than the vectorised numpy fallback)
     import numba
 
-    from ._midedge_numba import _kernel, _kernel_grad
-
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - numba missing
-    from ._midedge_generated import midedge_s_derivatives
-
-    def midedge_s_gradient(X):
-        s, g, _ = midedge_s_derivatives(X)
-        return s, g
-
     HAVE_NUMBA = False
+
+#: Hinge scalar of a (face, edge) pair: "sin", s = h sin(theta/2) (the default, module docstring),
+#: or "tan", s = h tan(theta/2) (solver 0.7.2, bending form "koiter-tan"): equal to first order in
+#: theta, so the same continuum energy, but diverging when the two faces fold onto each other,
+#: where the sin form saturates (docs/solver.md "Folded faces"; libshell's midedge tan variant).
+HINGES = ("sin", "tan")
+
+
+def _kernels(hinge):
+    """(compiled full kernel, compiled gradient kernel) or the numpy fallback's function."""
+    if hinge not in HINGES:
+        raise ValueError(f"hinge must be one of {HINGES}, got {hinge!r}")
+    if HAVE_NUMBA:
+        if hinge == "tan":
+            from ._midedge_tan_numba import _kernel, _kernel_grad
+        else:
+            from ._midedge_numba import _kernel, _kernel_grad
+        return _kernel, _kernel_grad
+    if hinge == "tan":  # pragma: no cover - numba missing
+        from ._midedge_tan_generated import midedge_s_derivatives
+    else:  # pragma: no cover
+        from ._midedge_generated import midedge_s_derivatives
+    return midedge_s_derivatives, None
+
 
 _B = 2.0 * np.array([[1.0, 1.0, 0.0], [1.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 # For local edge i: slots of (x, p, q, y) in the 6-vertex face stencil (v0, v1, v2, y0, y1, y2).
@@ -60,20 +76,22 @@ def _stacked(x, stencil):
     return x[idx].reshape(F * 3, 12)
 
 
-def hinge_scalars(x, stencil):
-    """s (F, 3) without derivatives (cheap path for energies)."""
+def hinge_scalars(x, stencil, hinge="sin"):
+    """s (F, 3) without derivatives (cheap path for energies): n_g.(x - p) / |n_f + n_g| =
+    h sin(theta/2), or for ``hinge`` "tan" 2 n_g.(x - p) / |n_f + n_g|^2 = h tan(theta/2)."""
     X = _stacked(x, stencil)
     xv, p, q, y = X[:, 0:3], X[:, 3:6], X[:, 6:9], X[:, 9:12]
     nf = np.cross(p - xv, q - xv)
     ng = np.cross(q - y, p - y)
     nf /= np.linalg.norm(nf, axis=1, keepdims=True)
     ng /= np.linalg.norm(ng, axis=1, keepdims=True)
-    s = np.einsum("ij,ij->i", ng, xv - p) / np.linalg.norm(nf + ng, axis=1)
+    m = np.linalg.norm(nf + ng, axis=1)
+    s = np.einsum("ij,ij->i", ng, xv - p) / (m if hinge == "sin" else 0.5 * m * m)
     return s.reshape(len(stencil), 3)
 
 
-def energy(x, stencil, s0, K):
-    ds = hinge_scalars(x, stencil) - s0
+def energy(x, stencil, s0, K, hinge="sin"):
+    ds = hinge_scalars(x, stencil, hinge) - s0
     return 0.5 * float(np.einsum("fa,fab,fb->", ds, K, ds))
 
 
@@ -94,22 +112,32 @@ def _in_chunks(fn, n, *arrays, strides=None):
             f.result()  # re-raises a kernel's error
 
 
-if HAVE_NUMBA:
-    def midedge_s_derivatives(X):
-        """X: (n, 12) = [x, p, q, y]. Returns s (n,), grad (n, 12), hess (n, 12, 12)."""
-        X = np.ascontiguousarray(X, dtype=np.float64)
-        n = X.shape[0]
-        s, g, h = np.empty(n), np.empty((n, 12)), np.empty((n, 12, 12))
-        _in_chunks(_kernel, n, X, s, g, h)
-        return s, g, h
+def midedge_s_derivatives(X, hinge="sin"):
+    """X: (n, 12) = [x, p, q, y]. Returns s (n,), grad (n, 12), hess (n, 12, 12)."""
+    kernel, _ = _kernels(hinge)
+    if not HAVE_NUMBA:  # pragma: no cover
+        return kernel(X)
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    n = X.shape[0]
+    s, g, h = np.empty(n), np.empty((n, 12)), np.empty((n, 12, 12))
+    _in_chunks(kernel, n, X, s, g, h)
+    return s, g, h
 
-    def midedge_s_gradient(X):
-        """X: (n, 12). Returns s (n,), grad (n, 12) (the Hessian-free kernel)."""
-        X = np.ascontiguousarray(X, dtype=np.float64)
-        n = X.shape[0]
-        s, g = np.empty(n), np.empty((n, 12))
-        _in_chunks(_kernel_grad, n, X, s, g)
+
+def midedge_s_gradient(X, hinge="sin"):
+    """X: (n, 12). Returns s (n,), grad (n, 12) (the Hessian-free kernel)."""
+    kernel, kernel_grad = _kernels(hinge)
+    if not HAVE_NUMBA:  # pragma: no cover
+        s, g, _ = kernel(X)
         return s, g
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    n = X.shape[0]
+    s, g = np.empty(n), np.empty((n, 12))
+    _in_chunks(kernel_grad, n, X, s, g)
+    return s, g
+
+
+if HAVE_NUMBA:
 
     @numba.njit(cache=True, nogil=True)
     def _assemble_faces_into(K, sigma, gs, hs, dofmap, g, H):
@@ -158,11 +186,11 @@ if HAVE_NUMBA:
         return g, H
 
 
-def energy_grad_hess(x, stencil, s0, K, *, hessian=True):
+def energy_grad_hess(x, stencil, s0, K, *, hessian=True, hinge="sin"):
     """(E, local gradient (F, 18), local Hessian (F, 18, 18) or None) over the 6-vertex stencil."""
     F = len(stencil)
     X = _stacked(x, stencil)
-    s, gs, hs = midedge_s_derivatives(X) if hessian else (*midedge_s_gradient(X), None)
+    s, gs, hs = midedge_s_derivatives(X, hinge) if hessian else (*midedge_s_gradient(X, hinge), None)
     ds = s.reshape(F, 3) - s0
     sigma = np.einsum("fab,fb->fa", K, ds)
     E = 0.5 * float(np.einsum("fa,fa->", ds, sigma))

@@ -9,9 +9,9 @@ from shellinfer.solver.material import Material
 from shellinfer.solver.model import build_model
 
 
-@pytest.fixture(scope="module")
-def model():
-    return build_model(Material(fvk=2.0e4, poisson=0.3), 642)
+@pytest.fixture(scope="module", params=["koiter", "koiter-tan"])
+def model(request):
+    return build_model(Material(fvk=2.0e4, poisson=0.3), 642, request.param)
 
 
 def _deformed(model, seed=0, amp=0.04):
@@ -25,7 +25,8 @@ def test_local_gradient_and_hessian_match_finite_differences(model, term):
     g = model.geometry
     funcs = {
         "stretch": (lambda x, h=True: stretching.energy_grad_hess(x, g.faces, model.alpha0, model.C_stretch, hessian=h), g.faces),
-        "bend": (lambda x, h=True: bending.energy_grad_hess(x, g.stencil, model.s0, model.K_bend, hessian=h), g.stencil),
+        "bend": (lambda x, h=True: bending.energy_grad_hess(x, g.stencil, model.s0, model.K_bend, hessian=h,
+                                                             hinge=model.hinge), g.stencil),
         "volume": (lambda x, h=True: volume.volume_grad_hess(x, g.faces, hessian=h), g.faces),
     }
     f, idx = funcs[term]
@@ -68,18 +69,19 @@ def test_rest_sphere_is_stress_free(model):
     assert e2 / e1 == pytest.approx(4.0, rel=1e-2)
 
 
-def test_uniform_scaling_matches_continuum_energies():
+@pytest.mark.parametrize("form", ["koiter", "koiter-tan"])
+def test_uniform_scaling_matches_continuum_energies(form):
     """Sphere of radius lambda: stretching 4 pi Y2D eps^2 / (1 - nu) with eps = (lambda^2 - 1)/2
     (Green strain); Koiter bending 4 pi kappa (1 + nu) (lambda - 1)^2 (relative shape operator
     (lambda - 1) / R on the rest metric)."""
     nu, Y = 0.3, 1.0e4
-    m = build_model(Material(Y, nu), 2562)
+    m = build_model(Material(Y, nu), 2562, form)
     lam = 1.01
     x = m.geometry.x0 * lam
     eps = (lam**2 - 1) / 2
     e_s = stretching.energy(x, m.geometry.faces, m.alpha0, m.C_stretch)
     assert e_s == pytest.approx(4 * np.pi * Y * eps**2 / (1 - nu), rel=3e-3)
-    e_b = bending.energy(x, m.geometry.stencil, m.s0, m.K_bend)
+    e_b = bending.energy(x, m.geometry.stencil, m.s0, m.K_bend, m.hinge)
     assert e_b == pytest.approx(4 * np.pi * (1 + nu) * (lam - 1) ** 2, rel=3e-3)
 
 
@@ -119,3 +121,52 @@ def test_gradient_kernel_and_threaded_chunks_match_the_serial_kernel(monkeypatch
     Eg, gg, Hg = bending.energy_grad_hess(x, m.geometry.stencil, m.s0, m.K_bend, hessian=False)
     assert Hg is None and Eg == pytest.approx(E0, rel=1e-14)
     assert np.abs(gg - g0).max() < 1e-12 * np.abs(g0).max()
+
+
+def test_tan_hinges_are_the_sin_hinges_over_cos_half_angle_and_diverge_at_a_fold():
+    """koiter-tan (solver 0.7.2): s = h tan(theta/2) = (h sin(theta/2)) / cos(theta/2), exactly,
+    with theta the dihedral turning angle (mesh.hinge_angles): the same to first order in theta
+    (the continuum limit), but unbounded as a pair folds flat, where the sin form saturates."""
+    from shellinfer.solver.mesh import hinge_angles
+
+    m = build_model(Material(fvk=2.0e4, poisson=0.3), 642)
+    m_tan = build_model(Material(fvk=2.0e4, poisson=0.3), 642, "koiter-tan")
+    g = m.geometry
+    x = _deformed(m, seed=6, amp=0.1)
+    theta = hinge_angles(x, g.faces, g.opposite)
+    s_sin = bending.hinge_scalars(x, g.stencil, "sin")
+    s_tan = bending.hinge_scalars(x, g.stencil, "tan")
+    assert s_tan == pytest.approx(s_sin / np.cos(theta / 2), rel=1e-9, abs=1e-14)
+    # Turn the neighbour face of face 0's first hinge about that edge by theta (pi: folded onto face 0).
+    a, b, c, y = g.faces[0, 1], g.faces[0, 2], g.faces[0, 0], g.opposite[0, 0]
+    u = (g.x0[b] - g.x0[a]) / np.linalg.norm(g.x0[b] - g.x0[a])
+    foot = lambda q: g.x0[a] + ((q - g.x0[a]) @ u) * u  # noqa: E731
+    pc = g.x0[c] - foot(g.x0[c])
+    pc /= np.linalg.norm(pc)
+    n0 = np.cross(u, pc)
+    n0 *= np.sign(n0 @ g.x0[c])  # outward
+    h_y = np.linalg.norm(g.x0[y] - foot(g.x0[y]))
+    h_c = np.linalg.norm(g.x0[c] - foot(g.x0[c]))  # height of face 0's vertex over the hinge
+    energies = []
+    for t in (0.5, 0.9, 0.99):
+        xf = g.x0.copy()
+        xf[y] = foot(g.x0[y]) + h_y * (-np.cos(t * np.pi) * pc + np.sin(t * np.pi) * n0)
+        assert hinge_angles(xf, g.faces, g.opposite)[0, 0] == pytest.approx(t * np.pi, abs=1e-9)
+        # The hinge scalar of face 0 at that edge: bounded by h for sin, unbounded for tan.
+        assert bending.hinge_scalars(xf, g.stencil, "sin")[0, 0] == pytest.approx(h_c * np.sin(t * np.pi / 2), rel=1e-9)
+        assert bending.hinge_scalars(xf, g.stencil, "tan")[0, 0] == pytest.approx(h_c * np.tan(t * np.pi / 2), rel=1e-9)
+        energies.append(bending.energy(xf, g.stencil, m_tan.s0, m_tan.K_bend, "tan"))
+    # tan^2(theta/2) grows ~100x from 0.9 pi to 0.99 pi.
+    assert energies[2] > 20 * energies[1] > 20 * energies[0]
+
+
+@pytest.mark.skipif(not bending.HAVE_NUMBA, reason="numba kernels only")
+def test_tan_numba_kernel_matches_the_generated_numpy_kernel():
+    from shellinfer.solver.energy._midedge_tan_generated import midedge_s_derivatives as numpy_kernel
+
+    m = build_model(Material(fvk=2.0e4, poisson=0.3), 642, "koiter-tan")
+    X = np.ascontiguousarray(bending._stacked(_deformed(m, seed=7), m.geometry.stencil))
+    s, g, h = bending.midedge_s_derivatives(X, "tan")
+    s2, g2, h2 = numpy_kernel(X)
+    assert np.allclose(s, s2, rtol=1e-12, atol=1e-15) and np.allclose(g, g2, rtol=1e-10, atol=1e-12)
+    assert np.allclose(h, h2, rtol=1e-9, atol=1e-10)
