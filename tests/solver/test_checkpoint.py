@@ -167,3 +167,31 @@ def test_sigterm_saves_the_checkpoint_and_exits_like_ctrl_c(tmp_path):
     # The saved state is the last equilibrium recorded (or the one before, if the signal came
     # between the trajectory's write and the checkpoint's).
     assert len(pd.read_csv(tmp_path / "trajectory.csv")) - len(c.records) in (0, 1)
+
+
+def test_a_failed_attempt_is_checkpointed_with_the_halved_step(monkeypatch):
+    """Solver 0.7.2: after an attempt fails, the checkpoint is saved with the halved step, so that
+    a resume does not repeat the failed attempt (at high fvk one took 30 min). The failure is
+    forced here: the first attempt beyond dV/V 0.145 (after the buckling, ~0.13) returns unconverged."""
+    from shellinfer.solver import newton
+
+    real = newton.NewtonSolver.solve
+    failed = []
+
+    def solve(self, x, v_target, rng, **kw):
+        if not failed and 1 - v_target / self.model.volume0 > 0.145:
+            failed.append(v_target)
+            return newton.Equilibrium(x, 0.0, False, None, None, 1, 0, 1.0)
+        return real(self, x, v_target, rng, **kw)
+
+    monkeypatch.setattr(newton.NewtonSolver, "solve", solve)
+    model = build_model(Material(FVK, NU), NV)
+    checkpoints = []
+    records, stop, _ = deflate(model, DeflationSettings(dv_max=0.16, seed=3), on_checkpoint=checkpoints.append)
+    assert stop == "reached dv_max" and failed
+    same_k = [(a, b) for a, b in zip(checkpoints, checkpoints[1:]) if a.k == b.k]
+    assert len(same_k) == 1
+    before, after = same_k[0]
+    assert after.step == pytest.approx(before.step / 2, rel=1e-12)
+    assert after.dvs == before.dvs and len(after.records) == len(before.records)
+    assert len(checkpoints) == len(records) + 1
