@@ -32,6 +32,11 @@ dipole moment of the radial displacement perpendicular to the dimple axis,
 position in the material frame. Their multipliers are the force the lattice exerts on the
 dimple; it is reported (``hold_force``, max force density over DeltaP_Landau) so that one
 can see it is small. The polygonal modes (azimuthal order W >= 2) are not constrained.
+
+Guards (solver 0.7.2, docs/solver.md "Folded faces"): no step longer than
+``unchecked_step_edges`` is taken without the energy check, and an attempt whose iterate keeps a
+pair of faces folded flat (hinge angle > ``flat_fold_deg``, where the midedge normal is undefined
+and the system singular) for ``flat_fold_iterations`` iterations is given up, not run to max_iter.
 """
 
 from __future__ import annotations
@@ -493,10 +498,10 @@ class NewtonSolver:
                     if d_max <= s.unchecked_step_edges * self.h:
                         x = x + d  # no measurable descent: the energy change is at round-off level
                         continue
-                    # A long step with no descent although the tangent inertia is right: the
-                    # factorisation is near-singular (a mode just inside the neutral tolerance).
-                    # Until 0.7.2 it was taken unchecked; at fvk 86390 such a jump sent the energy
-                    # from ~240 to 5.8e4 and the attempt into a degenerate mesh (docs/solver.md).
+                    # A long step with no descent although the tangent inertia is right (a
+                    # near-singular factorisation, likely; not established). Until 0.7.2 it was
+                    # taken unchecked: at fvk 86390 a 6.1-edge one preceded an energy of 5.8e4
+                    # (from ~200) and a degenerate mesh (docs/solver.md "Folded faces").
                     log.info("no descent along a %.3g-edge Newton step (residual %.2e): attempt stopped",
                              d_max / self.h, res)
                     break
