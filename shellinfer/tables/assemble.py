@@ -58,6 +58,16 @@ def _resolved(traj: pd.DataFrame) -> pd.DataFrame:
         "dv_over_v", kind="stable")
 
 
+def _resolved_pressure_min(traj: pd.DataFrame, p_min: float) -> float:
+    """The solver's pressure minimum after buckling, or NaN when the equilibrium it was read at
+    lies at or beyond the first folded state (unresolved by the mesh)."""
+    cut = _first_folded_dv(traj)
+    if not np.isfinite(p_min) or not np.isfinite(cut):
+        return p_min
+    at = traj[traj["converged"] & np.isclose(traj["pressure_over_landau"], p_min, rtol=1e-12, atol=0.0)]
+    return p_min if len(at) and float(at["dv_over_v"].min()) < cut else np.nan
+
+
 def _converged_rows(traj: pd.DataFrame) -> pd.DataFrame:
     rows = _resolved(traj)
     if len(rows) == 0 or rows["dv_over_v"].iloc[0] > 1e-12:
@@ -101,7 +111,7 @@ def run_row(stored) -> dict:
         "folds_deflated": float(window.mean()) if len(window) else np.nan,
         "folds_deflated_sd": float(window.std(ddof=1)) if len(window) > 1 else np.nan,
         "folds_deflated_n": int(len(window)),
-        "pressure_min_over_landau": _none_float(summary.get("pressure_min_over_landau")),
+        "pressure_min_over_landau": _resolved_pressure_min(traj, _none_float(summary.get("pressure_min_over_landau"))),
         "trajectory_sha256": record["trajectory"]["sha256"],
     }
 

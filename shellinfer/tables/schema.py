@@ -59,7 +59,7 @@ RUNS_COLUMNS = {
     "folds_deflated": ("float", "1", "W_deflated: mean W over polygonal equilibria, 0.53 <= DeltaV/V <= 0.76"),
     "folds_deflated_sd": ("float", "1", "sd of W over that range"),
     "folds_deflated_n": ("int", "1", "equilibria averaged in W_deflated"),
-    "pressure_min_over_landau": ("float", "1", "minimum DeltaP/DeltaP_Landau after first buckling"),
+    "pressure_min_over_landau": ("float", "1", "minimum DeltaP/DeltaP_Landau after first buckling (solver summary; NaN when read at or beyond folded_from_dv_over_v)"),
     "trajectory_sha256": ("str", "-", "sha256 of the run's trajectory file in the run store"),
 }
 

@@ -45,3 +45,16 @@ def test_a_run_is_used_up_to_its_first_state_with_folded_faces():
     assert list(used["dv_over_v"]) == list(rows["dv_over_v"].iloc[:3])
     cov, _, _, _ = _resample_run(used, np.array([0.0, 0.4, 0.6, 0.8]))
     assert list(cov) == [True, True, False, False]
+
+
+def test_a_pressure_minimum_in_a_folded_state_is_not_used():
+    from shellinfer.tables.assemble import _resolved_pressure_min
+
+    rows = _rows(["spherical", "axisymmetric", "polygonal", "polygonal", "polygonal"])
+    rows["converged"] = True
+    rows["pressure_over_landau"] = [0.0, 0.3, 0.2, 0.1, 0.15]
+    assert _resolved_pressure_min(rows, 0.1) == 0.1  # no folded_edges column: used whole
+    rows["folded_edges"] = [0, 0, 0, 2, 3]
+    assert np.isnan(_resolved_pressure_min(rows, 0.1))
+    rows["folded_edges"] = [0, 0, 0, 0, 3]
+    assert _resolved_pressure_min(rows, 0.1) == 0.1
