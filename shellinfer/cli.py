@@ -12,7 +12,7 @@ import sys
 
 from . import __version__
 from .commands import COMMANDS
-from .errors import ShellInferError
+from .errors import ShellInferError, sigterm_as_interrupt
 
 
 class _Parser(argparse.ArgumentParser):
@@ -39,20 +39,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _terminate_as_interrupt():
-    """SIGTERM (``kill PID``, a batch system's or a session's end) ends a command like Ctrl-C: a
-    deflation then saves its checkpoint, a sweep keeps what it stored. Needed also because a job
-    started in the background of a non-interactive shell ignores SIGINT."""
-    import signal
-    import threading
-
-    def _raise(signum, frame):
-        raise KeyboardInterrupt
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _raise)
-
-
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -61,7 +47,7 @@ def main(argv=None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    _terminate_as_interrupt()
+    sigterm_as_interrupt()
     try:
         return int(args.func(args) or 0)
     except ShellInferError as exc:

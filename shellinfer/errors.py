@@ -28,3 +28,18 @@ class ConvergenceError(ShellInferError):
 
 class TableError(ShellInferError):
     """A lookup table is missing, corrupt or queried outside its coverage."""
+
+
+def sigterm_as_interrupt() -> None:
+    """Make SIGTERM (``kill PID``, a batch system's or a session's end) raise KeyboardInterrupt,
+    so that it ends a command like Ctrl-C: a deflation then saves its checkpoint and a sweep keeps
+    what it stored. Needed also because a job started in the background of a non-interactive shell
+    ignores SIGINT. Only the main thread may install a handler; elsewhere this does nothing."""
+    import signal
+    import threading
+
+    def _raise(signum, frame):
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _raise)

@@ -29,15 +29,11 @@ _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "N
 def _limit_threads(threads: int) -> None:
     """Worker initialiser: cap BLAS/OpenMP threads so that N workers do not oversubscribe N cores,
     and let SIGTERM end a worker's run like Ctrl-C (the deflation saves its checkpoint first)."""
-    import signal
-
     for var in _THREAD_VARS:
         os.environ[var] = str(int(threads))
+    from .errors import sigterm_as_interrupt  # after the limits: the package import may load numpy
 
-    def _raise(signum, frame):
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, _raise)
+    sigterm_as_interrupt()
 
 
 def _timed_call(run_fn, spec):

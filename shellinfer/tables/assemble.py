@@ -52,16 +52,17 @@ def _first_folded_dv(traj: pd.DataFrame) -> float:
     return float(folded["dv_over_v"].min()) if len(folded) else np.inf
 
 
-def _resolved(traj: pd.DataFrame) -> pd.DataFrame:
-    """Converged equilibria before the first folded one, by DeltaV/V."""
-    return traj[traj["converged"] & (traj["dv_over_v"] < _first_folded_dv(traj))].sort_values(
-        "dv_over_v", kind="stable")
+def _resolved(traj: pd.DataFrame, cut: float | None = None) -> pd.DataFrame:
+    """Converged equilibria before the first folded one (at ``cut``, :func:`_first_folded_dv`
+    unless given), by DeltaV/V."""
+    cut = _first_folded_dv(traj) if cut is None else cut
+    return traj[traj["converged"] & (traj["dv_over_v"] < cut)].sort_values("dv_over_v", kind="stable")
 
 
-def _resolved_pressure_min(traj: pd.DataFrame, p_min: float) -> float:
+def _resolved_pressure_min(traj: pd.DataFrame, p_min: float, cut: float | None = None) -> float:
     """The solver's pressure minimum after buckling, or NaN when the equilibrium it was read at
-    lies at or beyond the first folded state (unresolved by the mesh)."""
-    cut = _first_folded_dv(traj)
+    lies at or beyond the first folded state (at ``cut``, unresolved by the mesh)."""
+    cut = _first_folded_dv(traj) if cut is None else cut
     if not np.isfinite(p_min) or not np.isfinite(cut):
         return p_min
     at = traj[traj["converged"] & np.isclose(traj["pressure_over_landau"], p_min, rtol=1e-12, atol=0.0)]
@@ -82,7 +83,8 @@ def run_row(stored) -> dict:
     """Per-run observables of :data:`RUNS_COLUMNS` from a verified :class:`StoredRun`."""
     spec, traj, record = stored.spec, stored.trajectory, stored.record
     summary = record["summary"]
-    conv = _resolved(traj)
+    cut = _first_folded_dv(traj)
+    conv = _resolved(traj, cut)
     lo, hi = FOLDS_DEFLATED_RANGE
     window = conv[(conv["state"] == "polygonal") & conv["dv_over_v"].between(lo, hi)]["folds"].to_numpy(float)
     states = conv["state"].to_numpy()
@@ -102,7 +104,7 @@ def run_row(stored) -> dict:
         "steps": int(len(traj)),
         "dv_over_v_reached": float(conv["dv_over_v"].max()) if len(conv) else 0.0,
         "n_unconverged": int((~traj["converged"]).sum()),
-        "folded_from_dv_over_v": _first_folded_dv(traj) if "folded_edges" in traj.columns else np.nan,
+        "folded_from_dv_over_v": cut if "folded_edges" in traj.columns else np.nan,
         "n_multi": int((traj["state"] == "multi").sum()),
         "buckle1_dv_over_v": _none_float(summary.get("buckle1_dv_over_v")),
         "buckle1_pressure_over_landau": _none_float(summary.get("buckle1_pressure_over_landau")),
@@ -111,7 +113,7 @@ def run_row(stored) -> dict:
         "folds_deflated": float(window.mean()) if len(window) else np.nan,
         "folds_deflated_sd": float(window.std(ddof=1)) if len(window) > 1 else np.nan,
         "folds_deflated_n": int(len(window)),
-        "pressure_min_over_landau": _resolved_pressure_min(traj, _none_float(summary.get("pressure_min_over_landau"))),
+        "pressure_min_over_landau": _resolved_pressure_min(traj, _none_float(summary.get("pressure_min_over_landau")), cut),
         "trajectory_sha256": record["trajectory"]["sha256"],
     }
 
