@@ -220,3 +220,103 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
     polygonal = m_star >= 3 and snr > snr_threshold and rel_amp >= min_amplitude
     return ShapeObservation("polygonal" if polygonal else "axisymmetric", 1, m_star if polygonal else 0,
                             m_star, snr, conv, r_rim / R, theta, depth, tuple(axis), R)
+
+
+@dataclass(frozen=True)
+class SurfaceObservation:
+    """Observables of one closed triangulated shell from any program (:func:`observe_surface`).
+
+    Lengths in the input's units (``*_input``) and over the reference radius R0 (``*_over_r``).
+    ``dv_source``: where V0 came from ("rest mesh", "radius", or "outer sphere": V0 = 4/3 pi R_fit^3
+    with R_fit the sphere fitted to the undeformed part, which neglects that part's pre-buckling
+    compression, ~3 DeltaP R (1 - nu) / (2 Y2D) in volume: < 1e-2 for fvk >= 1e3 at DeltaP ~ DeltaP_L).
+    ``hinge_angle_max_deg`` / ``folded_edges`` (dihedral angles past 90 deg): how well the mesh
+    resolves the shape (mesh.hinge_angles; docs/solver.md "Folded faces")."""
+
+    vertices: int
+    faces: int
+    reference_radius_input: float
+    dv_over_v: float
+    dv_source: str
+    state: str
+    n_dimples: int
+    folds: int
+    folds_candidate: int
+    fold_snr: float
+    rim_radius_over_r: float
+    rim_angle_rad: float
+    depth_over_r: float
+    mean_edge_over_r: float
+    hinge_angle_max_deg: float
+    folded_edges: int
+
+
+def surface_connectivity(faces: np.ndarray):
+    """(opposite, stencil, edges) of a closed, consistently oriented triangle mesh (as
+    mesh.build_reference derives them for the icosphere). ValueError otherwise."""
+    from .mesh import _opposite_vertices
+
+    faces = np.asarray(faces, dtype=np.int64)
+    opposite = _opposite_vertices(faces)
+    e = np.sort(np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    return opposite, np.hstack([faces, opposite]), np.unique(e, axis=0)
+
+
+def _signed_volume(x: np.ndarray, faces: np.ndarray) -> float:
+    return float(np.einsum("ij,ij->i", x[faces[:, 0]], np.cross(x[faces[:, 1]], x[faces[:, 2]])).sum() / 6.0)
+
+
+def observe_surface(x: np.ndarray, faces: np.ndarray, *, d_over_r: float = 0.0, x_rest: np.ndarray | None = None,
+                    radius: float | None = None) -> SurfaceObservation:
+    """State, W, rim and depth (:func:`observe_shape`, the observer of the solver and the tables)
+    of a deflated shell given as any closed, outward-oriented triangle mesh, in any units and
+    frame, with DeltaV/V = 1 - V / V0 (SPEC 4).
+
+    V0 and the reference radius R0 (V0 = 4/3 pi R0^3) come from ``x_rest`` (the same mesh at rest,
+    vertex for vertex: then the depressed region is also found materially, as in the solver), else
+    from ``radius``, else from the sphere fitted to the undeformed part (see
+    :class:`SurfaceObservation`). The shape is centred and scaled to R0 = 1 before observing (the
+    observer's thresholds are in units of R). ``d_over_r``: the shell's d/R where known (a
+    depression shallower than 2 d is not one); 0 leaves the observer's 0.02 R floor.
+    """
+    x = np.asarray(x, dtype=float)
+    faces = np.asarray(faces, dtype=np.int64)
+    opposite, stencil, edges = surface_connectivity(faces)
+    volume = _signed_volume(x, faces)
+    if not volume > 0:
+        raise ValueError("the mesh encloses no positive volume (faces oriented inward?)")
+    from .energy import bending
+    from .mesh import hinge_angles
+
+    centre = x.mean(0)
+    if x_rest is not None:
+        x_rest = np.asarray(x_rest, dtype=float)
+        if x_rest.shape != x.shape:
+            raise ValueError(f"rest mesh has {len(x_rest)} vertices, the shell {len(x)}")
+        v0 = _signed_volume(x_rest, faces)
+        if not v0 > 0:
+            raise ValueError("the rest mesh encloses no positive volume")
+        r0, source = (3 * v0 / (4 * np.pi)) ** (1 / 3), "rest mesh"
+    elif radius is not None:
+        r0, source = float(radius), "radius"
+    else:
+        # First pass at the volume-equivalent radius, then rescale by the fitted outer sphere.
+        rv = (3 * volume / (4 * np.pi)) ** (1 / 3)
+        xs = (x - centre) / rv
+        c = bending.mean_curvature(xs, stencil, faces)
+        first = observe_shape(xs, faces, edges, d_over_r=d_over_r, face_curvature=c)
+        r0, source = first.sphere_radius * rv, "outer sphere"
+    xs = (x - centre) / r0
+    xr = None if x_rest is None else (x_rest - x_rest.mean(0)) / r0
+    c = bending.mean_curvature(xs, stencil, faces)
+    ob = observe_shape(xs, faces, edges, d_over_r=d_over_r, face_curvature=c, x_rest=xr)
+    theta = hinge_angles(xs, faces, opposite)
+    el = np.linalg.norm(xs[edges[:, 0]] - xs[edges[:, 1]], axis=1)
+    return SurfaceObservation(
+        vertices=len(x), faces=len(faces), reference_radius_input=float(r0),
+        dv_over_v=float(1.0 - volume / (4.0 / 3.0 * np.pi * r0**3)), dv_source=source,
+        state=ob.state, n_dimples=ob.n_dimples, folds=ob.folds, folds_candidate=ob.folds_candidate,
+        fold_snr=ob.fold_snr, rim_radius_over_r=ob.rim_radius_over_r, rim_angle_rad=ob.rim_angle_rad,
+        depth_over_r=ob.depth_over_r, mean_edge_over_r=float(el.mean()),
+        hinge_angle_max_deg=float(np.degrees(theta.max())), folded_edges=int((theta > np.pi / 2).sum() // 2),
+    )

@@ -78,7 +78,8 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     every one; None: never), and at the end or on an interrupt. ``resume=True`` continues the
     run from that checkpoint (same model and settings; ``dv_max`` may be larger than the
     checkpointed run's), CheckpointError if there is none or it belongs to another run.
-    ``final_mesh``: also export the last equilibrium's mesh (``meshes/final_step*.ply``).
+    ``final_mesh``: also export the last equilibrium's mesh (``meshes/final_step*.ply``). With any
+    mesh export the rest shell is written too (``meshes/rest.ply``, same vertices and faces).
     """
     if bending not in BENDING_FORMS:
         raise ValueError(f"bending must be one of {tuple(BENDING_FORMS)}, got {bending!r}")
@@ -173,6 +174,10 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
 
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
+        if (pending_mesh or final_mesh) and not (out / "meshes" / "rest.ply").exists():
+            # The rest shell, vertex for vertex: `shellinfer observe --rest` reads V0 and the
+            # material depression criterion from it (observe.observe_surface).
+            export_mesh(out / "meshes" / "rest.ply", model.geometry.x0, faces)
     solver = None
     try:
         # Signals during the deflation stop it at the next Newton iteration (interrupt.py), so that

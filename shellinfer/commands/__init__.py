@@ -2,4 +2,4 @@
 and sets ``func`` to a ``run(args) -> int``. Modules import their heavy dependencies
 inside ``run`` so that ``shellinfer --help`` stays fast."""
 
-COMMANDS = ("simulate", "measure", "infer", "analyse", "tables")
+COMMANDS = ("simulate", "observe", "measure", "infer", "analyse", "tables")

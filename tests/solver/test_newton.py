@@ -50,6 +50,10 @@ def test_simulate_writes_the_documented_outputs(tmp_path):
 
     mesh = trimesh.load(next((tmp_path / "meshes").glob("step*.ply")), process=False)
     assert len(mesh.vertices) == 642
+    # The rest shell beside them, vertex for vertex (`shellinfer observe --rest`).
+    rest = trimesh.load(tmp_path / "meshes" / "rest.ply", process=False)
+    assert (np.asarray(rest.faces) == np.asarray(mesh.faces)).all()
+    assert np.allclose(np.linalg.norm(rest.vertices, axis=1), 1.0)
     assert res.summary["steps"] == len(df)
 
 

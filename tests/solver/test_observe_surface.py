@@ -1,0 +1,130 @@
+"""Observing shells given as arbitrary triangle meshes (observe.observe_surface, `shellinfer observe`):
+the solver's own exported states, and procedural polygonal depressions on a triangulation that is
+not an icosphere, in other units and frames, written as STL (duplicated vertices) or PLY."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import trimesh
+from scipy.spatial import ConvexHull
+
+from shellinfer.solver.mesh import build_reference
+from shellinfer.solver.observe import observe_surface
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "solver_meshes"
+D_OVER_R = (12 * (1 - 0.3**2) / 9330) ** 0.5
+# Stored states of the full-deflation benchmark run (gamma 9330, nu 0.3, 10,242 vertices): the
+# solver's observer read W 5 and 4 there (tests/image/test_solver_polygonal.py).
+STATES = {"fvk9330_nu0.3_v10242_dv0.415.npz": (0.415, 5), "fvk9330_nu0.3_v10242_dv0.605.npz": (0.605, 4)}
+
+
+def _fibonacci_sphere(n):
+    """A sphere triangulated as the convex hull of a Fibonacci point set: irregular valences, no
+    icosahedral symmetry (another program's mesh), outward faces."""
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    phi = np.pi * (1 + 5**0.5) * i
+    x = np.column_stack([np.sqrt(1 - z**2) * np.cos(phi), np.sqrt(1 - z**2) * np.sin(phi), z])
+    f = ConvexHull(x).simplices
+    flip = np.einsum("ij,ij->i", x[f[:, 0]], np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]])) < 0
+    f[flip] = f[flip][:, ::-1]
+    return x, f
+
+
+def _mirrored(x0, axis, theta0, W=0, amp=0.0, spin=0.4):
+    """Cap beyond the (W-lobed) opening angle theta0 mirrored through its plane (Pogorelov)."""
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    e1 = np.cross(axis, [1.0, 0, 0] if abs(axis[0]) < 0.9 else [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    phi = np.arctan2(x0 @ e2, x0 @ e1)
+    zc = np.cos(theta0 * (1 + amp * np.cos(W * (phi - spin))))
+    over = np.clip(x0 @ axis - zc, 0, None)
+    return x0 - 2 * over[:, None] * axis[None, :]
+
+
+@pytest.mark.parametrize("name", sorted(STATES))
+def test_solver_states_read_as_the_solver_read_them(name):
+    dv, W = STATES[name]
+    d = np.load(DATA / name)
+    x, faces = d["vertices"].astype(float), d["faces"].astype(np.int64)
+    ob = observe_surface(x, faces, d_over_r=D_OVER_R)
+    assert (ob.state, ob.folds) == ("polygonal", W)
+    assert ob.dv_source == "outer sphere" and ob.dv_over_v == pytest.approx(dv, abs=0.02)
+    assert ob.folded_edges == 0 and 20 < ob.hinge_angle_max_deg < 90
+    # With the rest mesh: V0 exactly, the depression found materially; the same reading.
+    rest = build_reference(10242)
+    assert (rest.faces == faces).all()
+    ob_rest = observe_surface(x, faces, d_over_r=D_OVER_R, x_rest=rest.x0)
+    assert (ob_rest.state, ob_rest.folds) == ("polygonal", W)
+    assert ob_rest.dv_source == "rest mesh" and ob_rest.dv_over_v == pytest.approx(dv, abs=2e-3)
+
+
+@pytest.mark.parametrize("W", [4, 7, 10])
+def test_polygonal_depression_on_another_triangulation_in_micrometres(W):
+    x0, f = _fibonacci_sphere(9000)
+    theta0 = 1.0
+    x = _mirrored(x0, [0.3, 0.8, -0.5], theta0, W=W, amp=0.08)
+    radius_um, shift = 37.5, np.array([120.0, -40.0, 7.0])
+    ob = observe_surface(radius_um * x + shift, f)
+    assert (ob.state, ob.folds) == ("polygonal", W)
+    assert ob.reference_radius_input == pytest.approx(radius_um, rel=0.01)
+    assert ob.rim_angle_rad == pytest.approx(theta0, abs=0.08)
+    # Pogorelov's mirrored cap of height h = 1 - cos(theta0) removes 2 pi h^2 (3 - h) / 3 (lobes: ~)
+    h = 1 - np.cos(theta0)
+    assert ob.dv_over_v == pytest.approx(h**2 * (3 - h) / 2, rel=0.06)
+    # Given the radius, the same reading.
+    ob_r = observe_surface(radius_um * x + shift, f, radius=radius_um)
+    assert (ob_r.state, ob_r.folds) == ("polygonal", W) and ob_r.dv_source == "radius"
+
+
+def test_sphere_and_axisymmetric_cap_on_another_triangulation():
+    x0, f = _fibonacci_sphere(6000)
+    assert observe_surface(0.98 * x0, f).state == "spherical"
+    ob = observe_surface(_mirrored(x0, [0, 0, 1], 0.7), f)
+    assert ob.state == "axisymmetric" and ob.folds == 0 and ob.rim_angle_rad == pytest.approx(0.7, abs=0.06)
+
+
+def test_inward_faces_and_a_mismatched_rest_mesh_are_refused():
+    x0, f = _fibonacci_sphere(2000)
+    with pytest.raises(ValueError, match="positive volume"):
+        observe_surface(x0, f[:, ::-1])
+    with pytest.raises(ValueError, match="rest mesh has"):
+        observe_surface(x0, f, x_rest=x0[:-1])
+    with pytest.raises(ValueError, match="closed, consistently oriented"):
+        observe_surface(x0, f[1:])
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "shellinfer.cli", *map(str, args)], capture_output=True, text=True)
+
+
+def test_cli_reads_stl_and_ply_and_reports_bad_meshes(tmp_path):
+    x0, f = _fibonacci_sphere(8000)
+    x = 12.0 * _mirrored(x0, [1, 0, 0], 1.0, W=6, amp=0.08)
+    mesh = trimesh.Trimesh(vertices=x, faces=f, process=False)
+    mesh.export(tmp_path / "w6.stl")  # STL: every face with its own three vertices
+    mesh.export(tmp_path / "w6.ply")
+    trimesh.Trimesh(vertices=x, faces=f[5:], process=False).export(tmp_path / "open.ply")
+    (tmp_path / "junk.ply").write_text("not a mesh\n")
+    trimesh.Trimesh(vertices=np.where(np.arange(len(x))[:, None] == 3, np.nan, x), faces=f,
+                    process=False).export(tmp_path / "nan.ply")
+    out = tmp_path / "shapes.csv"
+    r = _cli("observe", tmp_path / "w6.stl", tmp_path / "w6.ply", tmp_path / "open.ply", tmp_path / "junk.ply",
+             tmp_path / "nan.ply", "--out", out)
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    assert f"{tmp_path / 'open.ply'}: not a closed surface" in r.stderr
+    df = pd.read_csv(out)
+    assert "nan.ply: vertex coordinates are not all finite" in r.stderr
+    assert list(df["status"]) == ["ok", "ok", "error", "error", "error"]
+    ok = df[df.status == "ok"]
+    assert (ok["state"] == "polygonal").all() and (ok["folds"] == 6).all()
+    assert (ok["vertices"] == 8000).all()  # the STL's duplicated vertices merged
+    assert np.allclose(ok["rim_radius_input"], 12.0 * ok["rim_radius_over_r"])
+    bad = _cli("observe", tmp_path / "w6.ply", "--radius", "-3", "--out", out)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--radius" in bad.stderr
