@@ -68,11 +68,12 @@ def run_fingerprint(model, settings) -> dict:
     """What identifies a deflation for resuming: solver version, material, mesh (vertex count and
     sha256 of the rest positions and faces: another trimesh could order an icosphere otherwise),
     bending form, the linear solver actually used (``auto`` is PARDISO on one machine and SuperLU
-    on another, which reads stability differently) and every setting except ``dv_max``."""
+    on another, which reads stability differently) and every setting except ``dv_max`` and ``stop_when_folded`` (where to stop)."""
     from .linalg import backend_name
 
     s = asdict(settings)
     s.pop("dv_max", None)
+    s.pop("stop_when_folded", None)  # where to stop, like dv_max: the trajectory up to there is the same
     g = model.geometry
     mesh = hashlib.sha256(np.ascontiguousarray(g.x0, dtype=np.float64).tobytes()
                           + np.ascontiguousarray(g.faces, dtype=np.int64).tobytes()).hexdigest()

@@ -70,6 +70,12 @@ class DeflationSettings:
     buckle_homotopy_fractions: tuple = (0.67, 0.8, 0.5)
     buckle_homotopy_max_iter: int = 80   # per solve along the homotopy
     newton: NewtonSettings = field(default_factory=NewtonSettings)
+    # End the deflation at its first equilibrium with folded faces (folded_edges > 0): from there
+    # the mesh does not resolve the shape and every deeper state descends from an unresolved one
+    # (docs/solver.md "Folded faces"); the tables use a run only up to that state, so the rest of
+    # a high-fvk run (about half of its hours) would be computed for nothing. Like dv_max it only
+    # decides where to stop, so it is not part of a checkpoint's fingerprint.
+    stop_when_folded: bool = False
 
 
 @dataclass
@@ -242,6 +248,12 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
     b1 = mat.buckle1_dv_theory
     stop = "reached dv_max"
     while dvs[-1] < settings.dv_max - 1e-12:
+        if settings.stop_when_folded and records[-1].folded_edges > 0:
+            # Checked here, before the next step, so that a resumed run stops there too.
+            stop = (f"faces folded at dV/V = {dvs[-1]:.4f} ({records[-1].folded_edges} edges past 90 deg): "
+                    "the mesh no longer resolves the shape")
+            log.info(stop)
+            break
         dv_prev = dvs[-1]
         limit = settings.step_max
         if 0.4 * b1 < dv_prev < 1.6 * b1:

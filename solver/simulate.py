@@ -67,7 +67,8 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
              newton: NewtonSettings | None = None, step_max: float = 0.02,
              fold_probe_dv: tuple = (), hold_release: float | None = None,
              bending: str = "koiter", resume: bool = False,
-             checkpoint_every_s: float | None = 30.0, final_mesh: bool = True) -> SimulationResult:
+             checkpoint_every_s: float | None = 30.0, final_mesh: bool = True,
+             stop_when_folded: bool = False) -> SimulationResult:
     """Deflate a shell of Foppl-von Karman number ``fvk`` and Poisson ratio ``poisson``
     from DeltaV/V = 0 to ``dv_max``; see deflate.py for the protocol. ``bending``: the
     minimised bending energy, 'koiter' (midedge Koiter, default), 'cotangent' (the paper's
@@ -78,7 +79,9 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     every one; None: never), and at the end or on an interrupt. ``resume=True`` continues the
     run from that checkpoint (same model and settings; ``dv_max`` may be larger than the
     checkpointed run's), CheckpointError if there is none or it belongs to another run.
-    ``final_mesh``: also export the last equilibrium's mesh (``meshes/final_step*.ply``). With any
+    ``stop_when_folded``: end at the first equilibrium with faces folded past 90 deg (the mesh no
+    longer resolves the shape; DeflationSettings.stop_when_folded). ``final_mesh``: also export the
+    last equilibrium's mesh (``meshes/final_step*.ply``). With any
     mesh export the rest shell is written too (``meshes/rest.ply``, same vertices and faces).
     """
     if bending not in BENDING_FORMS:
@@ -103,7 +106,8 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     t0 = time.perf_counter() - (start.elapsed_seconds if start is not None else 0.0)
     model = build_model(material, vertices, bending)
     settings = DeflationSettings(dv_max=dv_max, seed=seed, step_max=step_max, newton=newton or NewtonSettings(),
-                                 fold_probe_dv=tuple(fold_probe_dv), hold_release=hold_release)
+                                 fold_probe_dv=tuple(fold_probe_dv), hold_release=hold_release,
+                                 stop_when_folded=stop_when_folded)
     # A resumed checkpoint's fingerprint and dV/V are checked by deflate, before it writes anything.
     if start is None and ckpt_path is not None and ckpt_path.exists() and checkpoint_every_s is not None:
         # Starting over would overwrite it at the first equilibrium: a lost multi-hour state.

@@ -41,6 +41,9 @@ def register(subparsers):
                         "same with tan(theta/2) hinges: a fold of the mesh costs unbounded energy), cotangent (the "
                         "paper's vertex form on the cotangent mean-curvature vector) or cotangent-perp (its "
                         "normal part only, Surface Evolver's star_perp form: has spurious mesh modes)")
+    p.add_argument("--stop-when-folded", action="store_true",
+                   help="end at the first equilibrium with faces folded past 90 deg onto each other (the mesh "
+                        "no longer resolves the shape there; table runs do this)")
     p.add_argument("--linear-solver", choices=("auto", "scipy"), default="auto",
                    help="auto: MKL PARDISO when installed (fast, with inertia), else scipy SuperLU")
     p.add_argument("--resume", action="store_true",
@@ -96,7 +99,7 @@ def run(args) -> int:
                        mesh_dv=tuple(args.mesh_at) if args.mesh_at is not None else DEFAULT_MESH_DV,
                        newton=NewtonSettings(backend=args.linear_solver), step_max=args.step_max,
                        fold_probe_dv=tuple(args.fold_probes), hold_release=args.hold_release,
-                       bending=args.bending, resume=args.resume)
+                       bending=args.bending, resume=args.resume, stop_when_folded=args.stop_when_folded)
     except CheckpointError as exc:
         raise InputError(f"cannot resume: {exc}" if args.resume else str(exc)) from None
     except KeyboardInterrupt:

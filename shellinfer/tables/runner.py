@@ -62,8 +62,11 @@ def _exclusive(watch: Path, spec: RunSpec):
 
 
 def _solve(spec, watch, checkpoint_root, simulate, CheckpointError):
+    # A table run ends at its first state with folded faces: assembly uses a run only up to there
+    # (assemble._first_folded_dv), and the deeper, unresolved states cost about half of a
+    # high-fvk run's hours (tables from session 13 on; earlier runs went on to dv_max).
     kwargs = dict(vertices=spec.vertices, dv_max=spec.dv_max, seed=spec.seed, out_dir=watch, progress=False,
-                  mesh_dv=(), final_mesh=False)
+                  mesh_dv=(), final_mesh=False, stop_when_folded=True)
     res = None
     if (watch / "checkpoint.npz").exists():
         try:

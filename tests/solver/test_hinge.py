@@ -93,3 +93,24 @@ def test_no_long_step_is_taken_without_an_energy_check(monkeypatch):
     assert not eq.converged
     moved = np.linalg.norm(eq.x - x0, axis=1).max()
     assert moved <= solver.settings.unchecked_step_edges * h * (1 + 1e-9)
+
+
+def test_a_run_can_end_at_its_first_folded_state_and_resume_past_it(tmp_path):
+    """stop_when_folded (table runs): the run ends at its first equilibrium with folded edges; the
+    flag is not part of the checkpoint's fingerprint (it only says where to stop, like dv_max), so
+    the same run resumes past that state without it, with the same equilibria up to there.
+    A 162-vertex shell at fvk 2e5 folds at dV/V ~0.13 (measured: one edge at 110 deg)."""
+    from shellinfer.solver import simulate
+
+    kw = dict(vertices=162, dv_max=0.3, out_dir=tmp_path, mesh_dv=(), final_mesh=False, checkpoint_every_s=0)
+    first = simulate(2e5, 0.5, stop_when_folded=True, **kw)
+    df = first.trajectory
+    assert first.summary["stop_reason"].startswith("faces folded at dV/V")
+    assert df["folded_edges"].iloc[-1] > 0 and (df["folded_edges"].iloc[:-1] == 0).all()
+    assert df["dv_over_v"].iloc[-1] < 0.3
+    assert first.summary["settings"]["stop_when_folded"] is True
+    again = simulate(2e5, 0.5, stop_when_folded=True, resume=True, **kw)  # stops where it stood
+    assert len(again.trajectory) == len(df)
+    on = simulate(2e5, 0.5, stop_when_folded=False, resume=True, **kw)
+    assert on.summary["stop_reason"] == "reached dv_max"
+    assert np.allclose(on.trajectory["pressure_over_landau"].iloc[:len(df)], df["pressure_over_landau"])
