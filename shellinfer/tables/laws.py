@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .assemble import FOLDS_DEFLATED_RANGE
 from .grid import FVK_NO_BUCKLE2
 from .store import atomic_write_bytes, jsonable
 
@@ -80,6 +81,16 @@ def fit_laws(runs: pd.DataFrame) -> dict:
     w = runs["folds_deflated"].to_numpy(float)
     out["folds_prefactor"], out["folds_exponent"], out["folds_runs"] = _loglog_fit(d, w)
     out["folds_prefactor_fixed_exponent"], _ = _fixed_exponent_prefactor(d, w, -0.5)
+    # How far the mesh resolved the W window of the runs fitted (assemble: a run is used up to its
+    # first state with folded faces, recorded from solver 0.7.2): fold-free through 0.76, cut
+    # inside the window, or not recorded (older solvers; used whole).
+    lo, hi = FOLDS_DEFLATED_RANGE
+    cut = (runs["folded_from_dv_over_v"].to_numpy(float) if "folded_from_dv_over_v" in runs.columns
+           else np.full(len(runs), np.nan))
+    has_w = np.isfinite(w)
+    out["folds_runs_fold_free"] = int((has_w & (cut > hi)).sum())
+    out["folds_runs_cut_in_window"] = int((has_w & (cut > lo) & (cut <= hi)).sum())
+    out["folds_runs_unrecorded"] = int((has_w & np.isnan(cut)).sum())
 
     b1 = runs["buckle1_dv_over_v"].to_numpy(float)
     ratio = b1 / buckle1_theory(d, nu)
@@ -227,7 +238,10 @@ def write_laws(table, out_dir, *, figures: bool = True) -> Path:
         "paper": PAPER,
         "checks": _checks(fits),
         "definitions": {
-            "folds_deflated": "mean W over polygonal converged equilibria with 0.53 <= dV/V <= 0.76",
+            "folds_deflated": "mean W over polygonal converged equilibria with 0.53 <= dV/V <= 0.76, before the "
+                              "run's first state with folded faces (folds_runs_fold_free / _cut_in_window / "
+                              "_unrecorded: runs fitted whose window is fold-free, cut by a fold, or from a solver "
+                              "< 0.7.2 that recorded none)",
             "buckle1_ratio_median": "median over runs of (dV/V)_buck1 / (sqrt(3(1-nu)/(1+nu)) d/R)",
             "buckle2": "fit of (dV/V)_buck2 = A gamma^b over runs with gamma >= 4170 and an axisymmetric bowl "
                        "before wrinkles (buckle2_runs_below_threshold: runs below 4170 that wrinkle anyway)",

@@ -72,3 +72,13 @@ def test_laws_json_and_figures(fake_table_dir, tmp_path):
     for name in laws["figures"].values():
         assert (tmp_path / name).stat().st_size > 1000
     assert set(laws["figures"]) == {"folds", "buckle1", "buckle1_pressure", "buckle2", "pressure_min"}
+
+
+def test_fold_fit_counts_how_far_the_mesh_resolved_each_window():
+    runs = _synthetic_runs(12)
+    runs["folded_from_dv_over_v"] = [np.inf] * 3 + [0.6] * 2 + [0.4] * 2 + [np.nan] * 5
+    runs.loc[5:6, "folds_deflated"] = np.nan  # cut before the window: no W_deflated
+    fits = fit_laws(runs)
+    assert (fits["folds_runs_fold_free"], fits["folds_runs_cut_in_window"], fits["folds_runs_unrecorded"]) == (3, 2, 5)
+    assert fits["folds_runs"] == 10
+    assert fit_laws(_synthetic_runs(12))["folds_runs_unrecorded"] == 12  # no column: nothing recorded
