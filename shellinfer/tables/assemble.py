@@ -61,12 +61,18 @@ def _resolved(traj: pd.DataFrame, cut: float | None = None) -> pd.DataFrame:
 
 def _resolved_pressure_min(traj: pd.DataFrame, p_min: float, cut: float | None = None) -> float:
     """The solver's pressure minimum after buckling, or NaN when the equilibrium it was read at
-    lies at or beyond the first folded state (at ``cut``, unresolved by the mesh)."""
+    lies at or beyond the first folded state (at ``cut``, unresolved by the mesh), or is the run's
+    last converged one (a run that ended there, at dv_max or at its first folded state, with the
+    pressure still falling: the minimum is not bracketed)."""
     cut = _first_folded_dv(traj) if cut is None else cut
-    if not np.isfinite(p_min) or not np.isfinite(cut):
+    if not np.isfinite(p_min):
         return p_min
-    at = traj[traj["converged"] & np.isclose(traj["pressure_over_landau"], p_min, rtol=1e-12, atol=0.0)]
-    return p_min if len(at) and float(at["dv_over_v"].min()) < cut else np.nan
+    conv = traj[traj["converged"]]
+    at = conv[np.isclose(conv["pressure_over_landau"], p_min, rtol=1e-12, atol=0.0)]
+    if not len(at):
+        return np.nan
+    at_dv = float(at["dv_over_v"].min())
+    return p_min if at_dv < cut and at_dv < float(conv["dv_over_v"].max()) else np.nan
 
 
 def _converged_rows(traj: pd.DataFrame) -> pd.DataFrame:

@@ -57,4 +57,8 @@ def test_a_pressure_minimum_in_a_folded_state_is_not_used():
     rows["folded_edges"] = [0, 0, 0, 2, 3]
     assert np.isnan(_resolved_pressure_min(rows, 0.1))
     rows["folded_edges"] = [0, 0, 0, 0, 3]
-    assert _resolved_pressure_min(rows, 0.1) == 0.1
+    assert _resolved_pressure_min(rows, 0.1) == 0.1  # bracketed by the (folded) state after it
+    # A run that ends with the pressure still falling has no minimum yet.
+    rows["pressure_over_landau"] = [0.0, 0.3, 0.2, 0.15, 0.1]
+    rows["folded_edges"] = [0, 0, 0, 0, 0]
+    assert np.isnan(_resolved_pressure_min(rows, 0.1))
