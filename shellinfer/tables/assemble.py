@@ -59,11 +59,14 @@ def _resolved(traj: pd.DataFrame, cut: float | None = None) -> pd.DataFrame:
     return traj[traj["converged"] & (traj["dv_over_v"] < cut)].sort_values("dv_over_v", kind="stable")
 
 
-def _resolved_pressure_min(traj: pd.DataFrame, p_min: float, cut: float | None = None) -> float:
+def _resolved_pressure_min(traj: pd.DataFrame, p_min: float, cut: float | None = None,
+                           dv_max: float | None = None) -> float:
     """The solver's pressure minimum after buckling, or NaN when the equilibrium it was read at
-    lies at or beyond the first folded state (at ``cut``, unresolved by the mesh), or is the run's
-    last converged one (a run that ended there, at dv_max or at its first folded state, with the
-    pressure still falling: the minimum is not bracketed)."""
+    lies at or beyond the first folded state (at ``cut``, unresolved by the mesh), or is the last
+    equilibrium of a run that ended before ``dv_max`` (at its first folded state, or with no
+    equilibrium beyond) with the pressure still falling: a minimum the rest of the deflation could
+    have lowered. At dv_max it stands: the paper's DeltaP_min of thick shells is the plateau's
+    lowest value over the deflation (section "pressure", d/R >= 0.014)."""
     cut = _first_folded_dv(traj) if cut is None else cut
     if not np.isfinite(p_min):
         return p_min
@@ -71,8 +74,9 @@ def _resolved_pressure_min(traj: pd.DataFrame, p_min: float, cut: float | None =
     at = conv[np.isclose(conv["pressure_over_landau"], p_min, rtol=1e-12, atol=0.0)]
     if not len(at):
         return np.nan
-    at_dv = float(at["dv_over_v"].min())
-    return p_min if at_dv < cut and at_dv < float(conv["dv_over_v"].max()) else np.nan
+    at_dv, last = float(at["dv_over_v"].min()), float(conv["dv_over_v"].max())
+    ended_early = dv_max is not None and last < dv_max - 1e-9
+    return p_min if at_dv < cut and not (ended_early and at_dv >= last) else np.nan
 
 
 def _converged_rows(traj: pd.DataFrame) -> pd.DataFrame:
@@ -119,7 +123,8 @@ def run_row(stored) -> dict:
         "folds_deflated": float(window.mean()) if len(window) else np.nan,
         "folds_deflated_sd": float(window.std(ddof=1)) if len(window) > 1 else np.nan,
         "folds_deflated_n": int(len(window)),
-        "pressure_min_over_landau": _resolved_pressure_min(traj, _none_float(summary.get("pressure_min_over_landau")), cut),
+        "pressure_min_over_landau": _resolved_pressure_min(traj, _none_float(summary.get("pressure_min_over_landau")), cut,
+                                                           spec.dv_max),
         "trajectory_sha256": record["trajectory"]["sha256"],
     }
 

@@ -58,7 +58,10 @@ def test_a_pressure_minimum_in_a_folded_state_is_not_used():
     assert np.isnan(_resolved_pressure_min(rows, 0.1))
     rows["folded_edges"] = [0, 0, 0, 0, 3]
     assert _resolved_pressure_min(rows, 0.1) == 0.1  # bracketed by the (folded) state after it
-    # A run that ends with the pressure still falling has no minimum yet.
+    # A run that ended early with the pressure still falling has no minimum yet; at dv_max the
+    # lowest value of the deflation is the minimum (the paper's plateau of thick shells).
     rows["pressure_over_landau"] = [0.0, 0.3, 0.2, 0.15, 0.1]
     rows["folded_edges"] = [0, 0, 0, 0, 0]
-    assert np.isnan(_resolved_pressure_min(rows, 0.1))
+    last = float(rows["dv_over_v"].iloc[-1])
+    assert np.isnan(_resolved_pressure_min(rows, 0.1, dv_max=last + 0.1))
+    assert _resolved_pressure_min(rows, 0.1, dv_max=last) == 0.1
