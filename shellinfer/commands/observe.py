@@ -56,7 +56,9 @@ def load_surface(path, *, keep_order: bool = False):
         mesh.remove_unreferenced_vertices()
     bodies = mesh.body_count
     if bodies != 1:
-        raise ValueError(f"{bodies} separate surfaces; one shell per file")
+        hint = (" (with --rest, vertices are not merged: use a format that shares them, PLY/OBJ/OFF, not STL)"
+                if keep_order else "")
+        raise ValueError(f"{bodies} separate surfaces; one shell per file{hint}")
     if not mesh.is_watertight:
         raise ValueError("not a closed surface (open edges or edges shared by more than two faces)")
     if not keep_order:
