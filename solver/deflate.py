@@ -26,7 +26,7 @@ from .interrupt import StopRequest
 from .newton import NewtonSettings, NewtonSolver
 from .observe import observe_shape
 from .energy import bending
-from .mesh import axis_frame, hinge_angles, perturb
+from .mesh import axis_frame, folded_edge_count, hinge_angles, perturb
 
 log = logging.getLogger(__name__)
 
@@ -198,7 +198,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
             escapes=eq.escapes, residual=eq.residual, hold_force=eq.hold_force,
             pin_reaction=eq.pin_reaction, converged=eq.converged,
             wall_seconds=time.perf_counter() - t_start, hinge_angle_max_deg=float(np.degrees(theta.max())),
-            folded_edges=int(np.count_nonzero(theta > np.pi / 2)) // 2, event=event)
+            folded_edges=folded_edge_count(theta), event=event)
         records.append(rec)
         if on_equilibrium is not None:
             on_equilibrium(rec, eq.x)

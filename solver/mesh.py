@@ -105,13 +105,19 @@ class ReferenceGeometry:
         return np.bincount(f.ravel(), weights=np.repeat(area / 3.0, 3), minlength=len(x))
 
 
+def connectivity(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(opposite, stencil, edges) of a closed, consistently oriented triangle mesh (see
+    :class:`ReferenceGeometry`); ValueError for any other mesh."""
+    faces = np.asarray(faces, dtype=np.int64)
+    opposite = _opposite_vertices(faces)
+    e = np.sort(np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    return opposite, np.hstack([faces, opposite]), np.unique(e, axis=0)
+
+
 def build_reference(vertices: int) -> ReferenceGeometry:
     """Icosphere with the nearest available vertex count, and its Hessian pattern."""
     x0, faces = icosphere(vertices)
-    opposite = _opposite_vertices(faces)
-    stencil = np.hstack([faces, opposite])
-    e = np.sort(np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    edges = np.unique(e, axis=0)
+    opposite, stencil, edges = connectivity(faces)
     dof = (3 * stencil[:, :, None] + np.arange(3)[None, None, :]).reshape(len(faces), 18)
     rows = np.repeat(dof, 18, axis=1).ravel()
     cols = np.tile(dof, (1, 18)).ravel()
@@ -143,6 +149,12 @@ def hinge_angles(x: np.ndarray, faces: np.ndarray, opposite: np.ndarray) -> np.n
         m /= np.linalg.norm(m, axis=1)[:, None]
         theta[:, i] = np.arccos(np.clip(np.einsum("ij,ij->i", n, m), -1.0, 1.0))
     return theta
+
+
+def folded_edge_count(theta: np.ndarray) -> int:
+    """Edges whose two faces are folded past 90 deg onto each other, from :func:`hinge_angles`
+    (each edge appears twice there)."""
+    return int(np.count_nonzero(theta > np.pi / 2)) // 2
 
 
 def gauge_dofs(x0: np.ndarray) -> np.ndarray:

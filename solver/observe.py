@@ -251,21 +251,6 @@ class SurfaceObservation:
     folded_edges: int
 
 
-def surface_connectivity(faces: np.ndarray):
-    """(opposite, stencil, edges) of a closed, consistently oriented triangle mesh (as
-    mesh.build_reference derives them for the icosphere). ValueError otherwise."""
-    from .mesh import _opposite_vertices
-
-    faces = np.asarray(faces, dtype=np.int64)
-    opposite = _opposite_vertices(faces)
-    e = np.sort(np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    return opposite, np.hstack([faces, opposite]), np.unique(e, axis=0)
-
-
-def _signed_volume(x: np.ndarray, faces: np.ndarray) -> float:
-    return float(np.einsum("ij,ij->i", x[faces[:, 0]], np.cross(x[faces[:, 1]], x[faces[:, 2]])).sum() / 6.0)
-
-
 def observe_surface(x: np.ndarray, faces: np.ndarray, *, d_over_r: float = 0.0, x_rest: np.ndarray | None = None,
                     radius: float | None = None) -> SurfaceObservation:
     """State, W, rim and depth (:func:`observe_shape`, the observer of the solver and the tables)
@@ -279,21 +264,26 @@ def observe_surface(x: np.ndarray, faces: np.ndarray, *, d_over_r: float = 0.0, 
     observer's thresholds are in units of R). ``d_over_r``: the shell's d/R where known (a
     depression shallower than 2 d is not one); 0 leaves the observer's 0.02 R floor.
     """
+    from .energy import bending
+    from .energy.volume import volume as enclosed_volume
+    from .mesh import connectivity, folded_edge_count, hinge_angles
+
     x = np.asarray(x, dtype=float)
     faces = np.asarray(faces, dtype=np.int64)
-    opposite, stencil, edges = surface_connectivity(faces)
-    volume = _signed_volume(x, faces)
+    opposite, stencil, edges = connectivity(faces)
+    volume = enclosed_volume(x, faces)
     if not volume > 0:
         raise ValueError("the mesh encloses no positive volume (faces oriented inward?)")
-    from .energy import bending
-    from .mesh import hinge_angles
 
     centre = x.mean(0)
+    # Mean curvature at the volume-equivalent radius; it scales as 1/length (rescaled below).
+    rv = (3 * volume / (4 * np.pi)) ** (1 / 3)
+    c_rv = bending.mean_curvature((x - centre) / rv, stencil, faces)
     if x_rest is not None:
         x_rest = np.asarray(x_rest, dtype=float)
         if x_rest.shape != x.shape:
             raise ValueError(f"rest mesh has {len(x_rest)} vertices, the shell {len(x)}")
-        v0 = _signed_volume(x_rest, faces)
+        v0 = enclosed_volume(x_rest, faces)
         if not v0 > 0:
             raise ValueError("the rest mesh encloses no positive volume")
         r0, source = (3 * v0 / (4 * np.pi)) ** (1 / 3), "rest mesh"
@@ -301,15 +291,11 @@ def observe_surface(x: np.ndarray, faces: np.ndarray, *, d_over_r: float = 0.0, 
         r0, source = float(radius), "radius"
     else:
         # First pass at the volume-equivalent radius, then rescale by the fitted outer sphere.
-        rv = (3 * volume / (4 * np.pi)) ** (1 / 3)
-        xs = (x - centre) / rv
-        c = bending.mean_curvature(xs, stencil, faces)
-        first = observe_shape(xs, faces, edges, d_over_r=d_over_r, face_curvature=c)
+        first = observe_shape((x - centre) / rv, faces, edges, d_over_r=d_over_r, face_curvature=c_rv)
         r0, source = first.sphere_radius * rv, "outer sphere"
     xs = (x - centre) / r0
     xr = None if x_rest is None else (x_rest - x_rest.mean(0)) / r0
-    c = bending.mean_curvature(xs, stencil, faces)
-    ob = observe_shape(xs, faces, edges, d_over_r=d_over_r, face_curvature=c, x_rest=xr)
+    ob = observe_shape(xs, faces, edges, d_over_r=d_over_r, face_curvature=c_rv * (r0 / rv), x_rest=xr)
     theta = hinge_angles(xs, faces, opposite)
     el = np.linalg.norm(xs[edges[:, 0]] - xs[edges[:, 1]], axis=1)
     return SurfaceObservation(
@@ -318,5 +304,5 @@ def observe_surface(x: np.ndarray, faces: np.ndarray, *, d_over_r: float = 0.0, 
         state=ob.state, n_dimples=ob.n_dimples, folds=ob.folds, folds_candidate=ob.folds_candidate,
         fold_snr=ob.fold_snr, rim_radius_over_r=ob.rim_radius_over_r, rim_angle_rad=ob.rim_angle_rad,
         depth_over_r=ob.depth_over_r, mean_edge_over_r=float(el.mean()),
-        hinge_angle_max_deg=float(np.degrees(theta.max())), folded_edges=int((theta > np.pi / 2).sum() // 2),
+        hinge_angle_max_deg=float(np.degrees(theta.max())), folded_edges=folded_edge_count(theta),
     )
