@@ -33,7 +33,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from .mesh import axis_frame
+from .energy import bending
+from .energy.volume import volume as enclosed_volume
+from .mesh import axis_frame, connectivity, folded_edge_count, hinge_angles
 
 
 @dataclass(frozen=True)
@@ -264,10 +266,6 @@ def observe_surface(x: np.ndarray, faces: np.ndarray, *, d_over_r: float = 0.0, 
     observer's thresholds are in units of R). ``d_over_r``: the shell's d/R where known (a
     depression shallower than 2 d is not one); 0 leaves the observer's 0.02 R floor.
     """
-    from .energy import bending
-    from .energy.volume import volume as enclosed_volume
-    from .mesh import connectivity, folded_edge_count, hinge_angles
-
     x = np.asarray(x, dtype=float)
     faces = np.asarray(faces, dtype=np.int64)
     opposite, stencil, edges = connectivity(faces)
