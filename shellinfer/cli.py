@@ -12,15 +12,15 @@ import sys
 
 from . import __version__
 from .commands import COMMANDS
-from .errors import ShellInferError, sigterm_as_interrupt
+from .errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, ShellInferError, sigterm_as_interrupt
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports bad arguments as one ``shellinfer: ...`` line with exit status 2."""
+    """argparse that reports bad arguments as one ``shellinfer: ...`` line with exit status 2 (EXIT_BAD_INPUT)."""
 
     def error(self, message):  # noqa: D401 - argparse API
         sys.stderr.write(f"shellinfer: {message}\n")
-        raise SystemExit(2)
+        raise SystemExit(EXIT_BAD_INPUT)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     if not getattr(args, "func", None):
         parser.print_help()
-        return 2
+        return EXIT_BAD_INPUT
     sigterm_as_interrupt()
     try:
         return int(args.func(args) or 0)
@@ -55,13 +55,13 @@ def main(argv=None) -> int:
         return exc.exit_code
     except KeyboardInterrupt:
         sys.stderr.write("shellinfer: interrupted\n")
-        return 130
+        return EXIT_INTERRUPTED
     except Exception as exc:
         # An interrupt raised inside a callback from compiled code (numba, a sparse solver)
         # arrives wrapped, e.g. as SystemError with the KeyboardInterrupt as its context.
         if _caused_by_interrupt(exc):
             sys.stderr.write("shellinfer: interrupted\n")
-            return 130
+            return EXIT_INTERRUPTED
         raise
 
 

@@ -1,20 +1,42 @@
-"""One error hierarchy; the CLI turns these into one clear line and a non-zero exit."""
+"""One error hierarchy; the CLI turns these into one clear line and a non-zero exit.
+
+Exit status of every ``shellinfer`` command (README, "Command line"):
+
+- 0: everything asked for was done;
+- 1: the input was read but could not be used: no capsule found, a run that did not converge, a table
+  queried outside its coverage (for a command given several files, the others' results are still
+  written, and the failed ones are marked in them);
+- 2: bad arguments or unreadable input (a missing, empty, corrupt or non-image file, an impossible
+  value): fix the command line or the file;
+- 130: interrupted (Ctrl-C or SIGTERM; a deflation keeps its checkpoint).
+
+A command handling several inputs exits with the most severe status of any of them (2 over 1).
+"""
+
+#: The exit statuses above, named once.
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 class ShellInferError(Exception):
     """Base class of every error shellinfer reports to a user."""
 
-    exit_code = 1
+    exit_code = EXIT_FAILED
 
 
 class InputError(ShellInferError):
     """Bad arguments or input files (exit status 2)."""
 
-    exit_code = 2
+    exit_code = EXIT_BAD_INPUT
 
 
 class MeasurementError(ShellInferError):
-    """An image could not be measured (no capsule outline, unreadable file, ...)."""
+    """A readable image could not be measured (no capsule outline, ...)."""
+
+
+class UnreadableImageError(MeasurementError):
+    """An image file that is missing, empty, corrupt or not an image: bad input (exit status 2)."""
+
+    exit_code = EXIT_BAD_INPUT
 
 
 class ConvergenceError(ShellInferError):

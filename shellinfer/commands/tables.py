@@ -9,10 +9,18 @@ log = logging.getLogger(__name__)
 
 
 def _floats(text):
+    """Numbers of one command-line word; '1e3,1e4' and the quoted '1e3 1e4' of older scripts also work."""
     try:
         return tuple(float(x) for x in text.replace(",", " ").split())
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"expected numbers, got {text!r}") from exc
+
+
+class _Numbers(argparse.Action):
+    """A list option given the usual way (``--fvk 800 1500``): the words' numbers, flattened."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, tuple(x for word in values for x in word))
 
 
 def register(subparsers):
@@ -28,8 +36,10 @@ def register(subparsers):
     b.add_argument("--fvk-min", type=float, default=8e2)
     b.add_argument("--fvk-max", type=float, default=5e5)
     b.add_argument("--n-fvk", type=int, default=12, help="log-spaced fvk values (default 12)")
-    b.add_argument("--fvk", type=_floats, help="explicit fvk values instead of log spacing, e.g. '1e3 1e4'")
-    b.add_argument("--poisson", type=_floats, default=(-0.8, -0.5, 0.0, 0.3, 0.5), help="Poisson ratios")
+    b.add_argument("--fvk", type=_floats, nargs="+", action=_Numbers, metavar="G",
+                   help="explicit fvk values instead of log spacing, e.g. --fvk 1e3 1e4")
+    b.add_argument("--poisson", type=_floats, nargs="+", action=_Numbers, default=(-0.8, -0.5, 0.0, 0.3, 0.5),
+                   metavar="NU", help="Poisson ratios (default -0.8 -0.5 0 0.3 0.5)")
     b.add_argument("--seeds", type=int, default=3, help="seeds per point where W scatters (fvk >= 4170)")
     b.add_argument("--seeds-below-buckle2", type=int, default=1, help="seeds per point below fvk 4170")
     b.add_argument("--vertices", type=int, help="force one icosphere for every run (default: edge <= 0.4 sqrt(dR), >= 10242)")

@@ -22,9 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..conventions import FOLDS_MIN
 from .rim import RimFit, polar_map
 
-W_MIN, W_MAX = 3, 30
+W_MIN, W_MAX = FOLDS_MIN, 30
 N_HARM = 3
 EVIDENCE_MIN = 5.0  # ln Bayes factor: "very strong" on the Kass-Raftery scale
 # Smallest W-th rim harmonic, relative to the rim radius, read as folding. s-cone rims undulate by

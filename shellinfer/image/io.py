@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import MeasurementError
+from ..errors import MeasurementError, UnreadableImageError
 
 log = logging.getLogger(__name__)
 
@@ -114,34 +114,34 @@ def to_grey(img: np.ndarray) -> np.ndarray:
     if img.ndim == 3 and img.shape[2] >= 3:
         b, g, r = (img[:, :, i].astype(np.float32) for i in range(3))
         return 0.114 * b + 0.587 * g + 0.299 * r
-    raise MeasurementError(f"unsupported pixel layout {img.shape}")
+    raise UnreadableImageError(f"unsupported pixel layout {img.shape}")
 
 
 def read_pages(path) -> list[np.ndarray]:
     """Decode every page of an image file into float32 grey arrays (intensity units of the file).
 
-    Raises MeasurementError (naming the file) for a missing path, an unreadable, truncated or
+    Raises UnreadableImageError (a MeasurementError, naming the file) for a missing path, an unreadable, truncated or
     non-image file, or an empty/degenerate image.
     """
     import cv2
 
     p = Path(path)
     if not p.exists():
-        raise MeasurementError(f"{p}: no such file")
+        raise UnreadableImageError(f"{p}: no such file")
     if p.is_dir():
-        raise MeasurementError(f"{p}: is a directory, not an image")
+        raise UnreadableImageError(f"{p}: is a directory, not an image")
     try:
         data = p.read_bytes()
     except OSError as exc:
-        raise MeasurementError(f"{p}: cannot read ({exc.strerror or exc})") from None
+        raise UnreadableImageError(f"{p}: cannot read ({exc.strerror or exc})") from None
     if not data:
-        raise MeasurementError(f"{p}: empty file")
+        raise UnreadableImageError(f"{p}: empty file")
     fmt = _fmt(data)
     if fmt is None:
-        raise MeasurementError(f"{p}: not a PNG, TIFF or JPEG image (unrecognised file signature)")
+        raise UnreadableImageError(f"{p}: not a PNG, TIFF or JPEG image (unrecognised file signature)")
     problem = {"png": _check_png, "jpeg": _check_jpeg, "tiff": _check_tiff}.get(fmt, lambda d: None)(data)
     if problem:
-        raise MeasurementError(f"{p}: {problem}")
+        raise UnreadableImageError(f"{p}: {problem}")
     buf = np.frombuffer(data, np.uint8)
     flags = cv2.IMREAD_UNCHANGED
     try:
@@ -152,15 +152,15 @@ def read_pages(path) -> list[np.ndarray]:
             img = cv2.imdecode(buf, flags)
             pages = [] if img is None else [img]
     except cv2.error as exc:
-        raise MeasurementError(f"{p}: cannot decode {fmt.upper()} ({str(exc).strip().splitlines()[-1]})") from None
+        raise UnreadableImageError(f"{p}: cannot decode {fmt.upper()} ({str(exc).strip().splitlines()[-1]})") from None
     if not pages:
-        raise MeasurementError(f"{p}: cannot decode {fmt.upper()} image data (corrupt file?)")
+        raise UnreadableImageError(f"{p}: cannot decode {fmt.upper()} image data (corrupt file?)")
     out = []
     for i, img in enumerate(pages):
         if img is None or img.size == 0 or min(img.shape[:2]) < 16:
-            raise MeasurementError(f"{p}: page {i + 1} is empty or smaller than 16 x 16 pixels")
+            raise UnreadableImageError(f"{p}: page {i + 1} is empty or smaller than 16 x 16 pixels")
         if max(img.shape[:2]) > _MAX_SIDE:
-            raise MeasurementError(f"{p}: page {i + 1} is {img.shape[1]} x {img.shape[0]} pixels, above {_MAX_SIDE}")
+            raise UnreadableImageError(f"{p}: page {i + 1} is {img.shape[1]} x {img.shape[0]} pixels, above {_MAX_SIDE}")
         grey = to_grey(img)
         if not np.all(np.isfinite(grey)):
             grey = np.nan_to_num(grey, nan=float(np.nanmedian(grey)))

@@ -6,9 +6,10 @@ docs/inference.md):
 - state: log p_state from the forward model's threshold probabilities, mixed with a small
   misclassification rate eps so that a single mislabelled image cannot make the posterior empty:
   p = (1 - eps) p_state + eps / 3;
-- W (only for a polygonal capsule): a discretised normal (ordinal) model. The latent W* ~
-  N(W_model, s^2), s^2 = folds_sd_model^2 + folds_sd_measured^2, and the count W is W* rounded:
-  P(W) = Phi((W + 1/2 - W_model)/s) - Phi((W - 1/2 - W_model)/s);
+- W (only for a polygonal capsule): a discretised normal (ordinal) model on the counts a polygon can
+  have, W >= 3. The latent W* ~ N(W_model, s^2), s^2 = folds_sd_model^2 + folds_sd_measured^2, the
+  count W is W* rounded, conditioned on the state being polygonal (W* >= 5/2):
+  P(W) = [Phi((W + 1/2 - W_model)/s) - Phi((W - 1/2 - W_model)/s)] / Phi((W_model - 5/2)/s);
 - DeltaV/V: the observed value ~ N(DeltaV/V_true, sd^2);
 - pressure (when given): DeltaP ~ N(pi Y3D (d/R)^2, sd_meas^2 + (pi Y3D (d/R)^2)^2 (r_model^2 + r_extra^2)),
   pi = pressure_over_landau, r_model the forward model's relative sd and r_extra a stated extra model
@@ -20,7 +21,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import ndtr
+from scipy.special import log_ndtr, ndtr, ndtri
+
+from ..conventions import FOLDS_MIN
 
 from ..forward import ForwardModel, ForwardPrediction
 from .observation import Observation
@@ -47,6 +50,23 @@ def log_count_probability(count, mean, sd):
     z = (count - mean) / sd
     approx = -0.5 * z**2 - 0.5 * _LOG_2PI - np.log(sd)
     return np.where(diff > 1e-300, exact, approx)
+
+
+def log_polygonal_count_probability(count, mean, sd):
+    """log P(W = count | polygonal): the rounded normal conditioned on W >= FOLDS_MIN."""
+    mean, sd = np.asarray(mean, float), np.asarray(sd, float)
+    return log_count_probability(count, mean, sd) - log_ndtr((mean - (FOLDS_MIN - 0.5)) / sd)
+
+
+def draw_polygonal_counts(rng: np.random.Generator, mean, sd) -> np.ndarray:
+    """Replicated fold counts of polygonal capsules: W* ~ N(mean, sd^2) given W* >= FOLDS_MIN - 1/2,
+    drawn by inverting the upper tail (stable where the cut lies far above the mean), then rounded."""
+    mean, sd = np.broadcast_arrays(np.asarray(mean, float), np.asarray(sd, float))
+    a = (FOLDS_MIN - 0.5 - mean) / sd
+    tail = rng.uniform(0.0, 1.0, mean.shape) * ndtr(-a)
+    with np.errstate(divide="ignore"):
+        z = -ndtri(np.maximum(tail, np.finfo(float).tiny))
+    return np.maximum(np.rint(mean + sd * np.maximum(z, a)), FOLDS_MIN)
 
 
 @dataclass(frozen=True)
@@ -103,7 +123,7 @@ class Likelihood:
         p_state = (1.0 - eps) * self.state_probability(pred) + eps / 3.0
         logl = np.log(p_state)
         if obs.uses_folds:
-            logl = logl + log_count_probability(obs.folds, pred.folds_mean, self.folds_total_sd(pred))
+            logl = logl + log_polygonal_count_probability(obs.folds, pred.folds_mean, self.folds_total_sd(pred))
         if obs.dv_over_v is not None:
             sd = obs.dv_sd_used
             logl = logl - 0.5 * ((obs.dv_over_v - theta[:, 2]) / sd) ** 2 - np.log(sd) - 0.5 * _LOG_2PI

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+from ..conventions import FOLDS_MIN
 from ..errors import InputError
 
 STATES = ("spherical", "axisymmetric", "polygonal")
@@ -18,11 +19,25 @@ def _positive(name, value):
         raise InputError(f"{name} must be a positive number, got {value}")
 
 
+def _check_folds(folds) -> None:
+    """W is a count of s-cones: 0 (not polygonal) or a whole number >= FOLDS_MIN."""
+    if folds is None:
+        return
+    if not math.isfinite(folds) or folds != round(folds):
+        raise InputError(f"fold count W must be a whole number (0, or >= {FOLDS_MIN}), got {folds:g}; "
+                         "for several capsules analyse them together (shellinfer analyse IMAGE...)")
+    if folds < 0 or 0 < folds < FOLDS_MIN:
+        raise InputError(f"fold count W must be 0 (not polygonal) or >= {FOLDS_MIN} (a polygonal depression "
+                         f"has at least {FOLDS_MIN} s-cones), got {folds:g}")
+
+
 @dataclass(frozen=True)
 class Observation:
     """One capsule's data.
 
-    folds: observed fold count W (>= 0); folds_sd: its measurement sd (None: an exact count).
+    folds: observed fold count W: 0 ("not polygonal") or an integer >= FOLDS_MIN (3); a mean over
+    several capsules is not one capsule's count (invert a batch jointly instead:
+    :func:`shellinfer.inference.batch.infer_batch`). folds_sd: its measurement sd (None: an exact count).
     dv_over_v, dv_over_v_sd: relative volume change and its sd (None: not measured).
     state: 'spherical', 'axisymmetric', 'polygonal' or None (then W > 0 implies polygonal and
     W = 0 means "not polygonal").
@@ -41,8 +56,7 @@ class Observation:
     pressure_sd_pa: float | None = None
 
     def __post_init__(self):
-        if self.folds is not None and not (math.isfinite(self.folds) and self.folds >= 0):
-            raise InputError(f"fold count W must be >= 0, got {self.folds}")
+        _check_folds(self.folds)
         _positive("folds sd", self.folds_sd)
         if self.dv_over_v is not None and not (math.isfinite(self.dv_over_v) and 0 <= self.dv_over_v < 1):
             raise InputError(f"dV/V must lie in [0, 1), got {self.dv_over_v}")

@@ -13,6 +13,7 @@ import pandas as pd
 from ..fileio import atomic_write_bytes
 from .. import __version__
 from ..errors import InputError
+from .likelihood import draw_polygonal_counts
 from .sampler import ChainRun, Problem, SamplerSettings, run_chain
 
 log = logging.getLogger(__name__)
@@ -325,7 +326,7 @@ def assemble(problem: Problem, run: ChainRun, prior_theta: np.ndarray, rng, seed
     folds_rep = None
     if obs.uses_folds:
         sd = like.folds_total_sd(pred)
-        folds_rep = np.maximum(np.rint(rng.normal(pred.folds_mean, sd)), 0.0)
+        folds_rep = draw_polygonal_counts(rng, pred.folds_mean, sd)
         p_hi = float(np.mean(folds_rep >= obs.folds))
         p_lo = float(np.mean(folds_rep <= obs.folds))
         checks["folds_predictive"] = {

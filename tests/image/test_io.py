@@ -97,10 +97,14 @@ def test_cli_batch_continues_past_bad_files(tmp_path, capsule16, capsys):
     ov = tmp_path / "ov"
     rc = main(["measure", str(bad), str(good), str(tmp_path / "missing.png"), "--pixel-size-um", "0.5",
                "--overlays", str(ov), "--out", str(out)])
-    assert rc == 1
-    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2  # unreadable inputs: bad input, although the good file was measured and written
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
     assert len(err) == 2 and all(line.startswith("shellinfer: ") for line in err)
     assert "bad.png" in err[0] and "missing.png" in err[1]
+    out_lines = captured.out.strip().splitlines()
+    assert out_lines[0].startswith("good.tif: 1 capsule: ")
+    assert out_lines[-1].startswith("measured 3 images: 1 capsule (") and "2 images failed" in out_lines[-1]
     rows = list(csv.DictReader(out.open()))
     assert [r["status"] for r in rows] == ["error", "ok", "error"]
     for col in ("file", "status", "error", "capsule_x_px", "capsule_y_px", "capsule_radius_px", "rim_radius_px",
@@ -116,3 +120,11 @@ def test_cli_all_good_exits_zero(tmp_path, capsule16):
     good = tmp_path / "good.png"
     cv2.imwrite(str(good), img16)
     assert main(["measure", str(good), "--out", str(tmp_path / "r.csv")]) == 0
+
+
+def test_cli_readable_image_without_capsule_exits_one(tmp_path, capsys):
+    """No capsule on a readable image is a failed measurement (exit 1), not bad input (exit 2)."""
+    flat = tmp_path / "flat.png"
+    cv2.imwrite(str(flat), np.full((64, 64), 128, np.uint8))
+    assert main(["measure", str(flat), "--out", str(tmp_path / "r.csv")]) == 1
+    assert "no capsule found" in capsys.readouterr().err

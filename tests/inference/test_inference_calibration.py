@@ -2,7 +2,7 @@
 inverted; the 90 % intervals must contain the truth about 90 % of the time.
 
 The simulation uses exactly the likelihood's generative model (state with misclassification rate,
-W = round(N(W_model, sd_model)), dV/V ~ N(true, 0.03)). Default test: 36 seeded inversions with
+W = round(N(W_model, sd_model)) given W >= 3, dV/V ~ N(true, 0.03)). Default test: 36 seeded inversions with
 short chains, tolerance: at least 28/36 per parameter (P < 1 % for a calibrated method) and not all
 intervals covering in both parameters (overly wide intervals); slow study: 200 inversions.
 """
@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from shellinfer.forward import LawsForward
+from shellinfer.inference.likelihood import draw_polygonal_counts
 from shellinfer.inference import LikelihoodSettings, Observation, Priors, Problem, SamplerSettings, infer
 
 DV_SD = 0.03
@@ -28,7 +29,7 @@ def simulate(rng, forward, eff, with_pressure=False):
         dv_obs = rng.normal(dv, DV_SD)
         folds = None
         if state == "polygonal":
-            folds = float(max(np.rint(rng.normal(float(p.folds_mean), float(p.folds_sd))), 0))
+            folds = float(draw_polygonal_counts(rng, float(p.folds_mean), float(p.folds_sd)))
         if not (0 <= dv_obs < 1):
             continue  # condition on data an image could give; posterior coverage holds for any data
         kw = {}

@@ -6,6 +6,7 @@ import pytest
 from shellinfer.errors import InputError
 from shellinfer.forward import LawsForward
 from shellinfer.inference import Likelihood, Observation, Priors, log_count_probability
+from shellinfer.inference.likelihood import draw_polygonal_counts, log_polygonal_count_probability
 
 
 def test_count_probabilities_normalised_and_stable():
@@ -24,6 +25,10 @@ def test_count_probabilities_normalised_and_stable():
     "kw",
     [
         {"folds": -1},
+        {"folds": 1},
+        {"folds": 2},
+        {"folds": 7.5},
+        {"folds": float("nan")},
         {"folds": 5, "folds_sd": 0},
         {"folds": 5, "folds_sd": -1},
         {"folds": 5, "dv_over_v": 0.5, "dv_over_v_sd": 0},
@@ -70,3 +75,24 @@ def test_invalid_points_are_minus_inf():
     like = Likelihood(Observation(folds=8), fw)
     out = like(np.array([[np.log10(0.5), 0.0, 0.6], [np.log10(0.01), 0.0, 0.6]]))
     assert out[0] == -np.inf and np.isfinite(out[1])
+
+
+@pytest.mark.parametrize("mean, sd", [(9.3, 1.0), (3.0, 1.0), (1.0, 0.7), (-4.0, 1.0), (25.0, 6.0)])
+def test_polygonal_counts_live_on_w_at_least_3(mean, sd):
+    """P(W | polygonal) is normalised over W = 3, 4, ... and the replicated counts follow it."""
+    counts = np.arange(3, 200)
+    p = np.exp(log_polygonal_count_probability(counts, mean, sd))
+    assert p.sum() == pytest.approx(1.0, abs=1e-9)
+    rep = draw_polygonal_counts(np.random.default_rng(1), np.full(40000, mean), np.full(40000, sd))
+    assert rep.min() >= 3
+    freq = np.bincount(rep.astype(int), minlength=200)[3:200] / rep.size
+    assert np.max(np.abs(freq - p)) < 0.01
+
+
+def test_observed_counts_are_whole_numbers():
+    assert Observation(folds=0, state="axisymmetric").folds == 0
+    assert Observation(folds=3.0).effective_state == "polygonal"
+    with pytest.raises(InputError, match="whole number"):
+        Observation(folds=4.6)
+    with pytest.raises(InputError, match=">= 3"):
+        Observation(folds=2)
