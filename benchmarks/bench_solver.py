@@ -5,8 +5,9 @@
 
 Prints wall time, time per equilibrium, Newton iterations, factorisations and their time,
 derivative time, the rest, the three costliest equilibria and peak memory (max RSS). Target (issue 2): <= 60 s and <= 2 GB at 10,242
-vertices on 2 cores; <= 5 min at 40,962. Surface Evolver on the same problem: ~18 s per
-pre-buckling equilibrium at 10,242 vertices (NOTES.md).
+vertices on 2 cores; <= 5 min at 40,962. Surface Evolver on the same problem (fvk 9330, nu 0.5,
+measured by the project): 18.7 s per pre-buckling equilibrium at 10,242 vertices (docs/solver.md,
+"Surface Evolver comparisons").
 """
 
 import argparse

@@ -6,8 +6,9 @@ icospheres, with the transitions side by side.
 
 Prints, per mesh: edge / sqrt(dR), the last spherical and first buckled dV/V (first buckling is
 between them), the pressure there, the second buckling, W_deflated (mean W over 0.53-0.76) and the
-wall time, next to the paper's laws (SPEC 5). ``--out DIR`` keeps each run's trajectory and summary
-(DIR/v<vertices>/); a run already there (summary.json present) is read, not recomputed.
+wall time, next to the paper's laws (Quilliet 2012, eqs. (7)-(12)). ``--out DIR`` keeps each run's
+trajectory and summary (DIR/v<vertices>/); a run already there (summary.json present) is read,
+not recomputed.
 """
 
 import argparse

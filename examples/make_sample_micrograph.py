@@ -24,7 +24,8 @@ SEED = 2012
 
 
 def dv_over_v(theta):
-    """Inverted spherical cap: DeltaV/V = (1 - cos theta)^2 (2 + cos theta) / 2 (SPEC 4)."""
+    """Inverted spherical cap: DeltaV/V = (1 - cos theta)^2 (2 + cos theta) / 2 (geometry: twice the
+    volume of a cap of half-angle theta, over 4/3 pi R^3)."""
     c = math.cos(theta)
     return (1 - c) ** 2 * (2 + c) / 2
 

@@ -13,7 +13,8 @@ walker at the same time, so everything here is plain vectorised numpy.
 
 Two implementations:
 
-- :class:`LawsForward`: the published laws of Quilliet, Eur. Phys. J. E 35, 48 (2012), SPEC section 5.
+- :class:`LawsForward`: the published laws of Quilliet, Eur. Phys. J. E 35, 48 (2012), eqs. (7)-(12)
+  and secs. 3-5.
   They need no tables and are the default until the lookup tables ship.
 - :class:`TablesForward`: wraps the lookup tables of ``shellinfer.tables`` (issue 4) behind the
   same protocol; :func:`make_forward` returns it for ``--forward tables``.
@@ -104,12 +105,12 @@ class ForwardDomain:
 
 
 def fvk_from(d_over_r, poisson):
-    """Foppl-von Karman number gamma = 12 (1 - nu^2) (R/d)^2 (SPEC 1)."""
+    """Foppl-von Karman number gamma = 12 (1 - nu^2) (R/d)^2 (Quilliet 2012, sec. 2, with eq. (5))."""
     return 12.0 * (1.0 - np.asarray(poisson, dtype=float) ** 2) / np.asarray(d_over_r, dtype=float) ** 2
 
 
 def d_over_r_from(fvk, poisson):
-    """d/R = sqrt(12 (1 - nu^2) / gamma) (SPEC 1)."""
+    """d/R = sqrt(12 (1 - nu^2) / gamma) (Quilliet 2012, eq. (5))."""
     return np.sqrt(12.0 * (1.0 - np.asarray(poisson, dtype=float) ** 2) / np.asarray(fvk, dtype=float))
 
 
@@ -117,14 +118,14 @@ def d_over_r_from(fvk, poisson):
 
 
 def buckle1_volume(d_over_r, poisson):
-    """First (sphere -> bowl) buckling volume, paper eq. (Buck1 tridi):
+    """First (sphere -> bowl) buckling volume, Quilliet 2012, eq. (8):
     (DeltaV/V)_buck1 = sqrt(3 (1 - nu) / (1 + nu)) d/R."""
     nu = np.asarray(poisson, dtype=float)
     return np.sqrt(3.0 * (1.0 - nu) / (1.0 + nu)) * np.asarray(d_over_r, dtype=float)
 
 
 def buckle2_volume(d_over_r, poisson):
-    """Second (bowl -> polygonal) buckling volume, paper eq. (Buck2 tridi):
+    """Second (bowl -> polygonal) buckling volume, Quilliet 2012, eqs. (11) and (10):
     (DeltaV/V)_buck2 = 571 ((d/R) / sqrt(1 - nu^2))^2.17 (= 8470 gamma^-1.085).
     Values above 1 mean no polygonal depression (gamma < 4170)."""
     nu = np.asarray(poisson, dtype=float)
@@ -132,13 +133,15 @@ def buckle2_volume(d_over_r, poisson):
 
 
 def folds_deflated(d_over_r):
-    """Fold count when deeply deflated (0.53 <= DeltaV/V <= 0.76), paper eq. for fig. W_moyenn:
+    """Fold count when deeply deflated (0.53 <= DeltaV/V <= 0.76), Quilliet 2012, sec. 4.2, fig. 9
+    (and eq. (12)):
     W_deflated = 0.940 (d/R)^-1/2, i.e. fold size 2 pi R / W = 6.7 sqrt(d R)."""
     return 0.940 / np.sqrt(np.asarray(d_over_r, dtype=float))
 
 
 def pressure_prebuckling_over_landau(d_over_r, poisson, dv_over_v):
-    """Linear pre-buckling response (paper sec. Buckling volume, after Knoche 2011):
+    """Linear pre-buckling response (Quilliet 2012, sec. 3.2, the unnumbered equation before eq. (8),
+    after Knoche 2011):
     DeltaV/V = 3 (1 - nu)/2 (R/d) DeltaP/Y3D  =>  DeltaP/DeltaP_Landau = 2 (DeltaV/V) / (3 (1 - nu) d/R).
     At the buckling volume it equals the Hutchinson pressure 2 / sqrt(3 (1 - nu^2))."""
     nu = np.asarray(poisson, dtype=float)
@@ -146,7 +149,7 @@ def pressure_prebuckling_over_landau(d_over_r, poisson, dv_over_v):
 
 
 def pressure_min_over_landau(d_over_r, poisson):
-    """Post-buckling pressure minimum, paper master curve (fig. Master-curve):
+    """Post-buckling pressure minimum, paper master curve (Quilliet 2012, sec. 5, fig. 11):
     DeltaP_min / Y3D (1 - nu^2)^0.773 = 0.75 (d/R)^2.5  =>  DeltaP_min/DeltaP_Landau = 0.75 (d/R)^0.5 (1 - nu^2)^-0.773."""
     nu = np.asarray(poisson, dtype=float)
     return 0.75 * np.sqrt(np.asarray(d_over_r, dtype=float)) * (1.0 - nu**2) ** -0.773
@@ -156,7 +159,7 @@ def pressure_min_over_landau(d_over_r, poisson):
 class LawsForward:
     """The paper's published laws as a forward model (no simulation, no tables).
 
-    Laws (Quilliet 2012; SPEC 5):
+    Laws (Quilliet 2012, eqs. (7)-(12), secs. 3-5):
 
     - first buckling at (DeltaV/V)_1 = sqrt(3 (1 - nu)/(1 + nu)) d/R (checked for nu in [-0.8, 0.5]);
     - second buckling at (DeltaV/V)_2 = 571 ((d/R)/sqrt(1 - nu^2))^2.17 (none for gamma < 4170);

@@ -1,5 +1,5 @@
 """Forward minimizer (installed as ``shellinfer.solver``): a triangulated spherical shell with
-the energy of Quilliet 2012 (SPEC 2), deflated at imposed volume, equilibrium after
+the energy of Quilliet 2012 (eq. (6)), deflated at imposed volume, equilibrium after
 equilibrium. Needs numpy, scipy, trimesh (numba, pypardiso optional); no cv2, emcee or
 matplotlib.
 """

@@ -1,4 +1,5 @@
-"""Quasi-static deflation at imposed volume (SPEC 3): equilibrium after equilibrium.
+"""Quasi-static deflation at imposed volume, equilibrium after equilibrium (the protocol of
+Quilliet 2012, sec. 2, last paragraph).
 
 From DeltaV/V = 0 to dv_max in steps of at most 2 % of V_init, smaller near transitions:
 around the predicted first buckling, after any abrupt change (state, pressure drop), and
@@ -487,7 +488,8 @@ def on_spherical_branch(records) -> bool:
 
 
 def transitions(records, material: Material) -> dict:
-    """First/second buckling, W_deflated and the post-buckling pressure minimum (SPEC 4)."""
+    """First/second buckling, W_deflated and the post-buckling pressure minimum (Quilliet 2012,
+    secs. 3-5)."""
     dv = np.array([r.dv_over_v for r in records])
     p = np.array([r.pressure_over_landau for r in records])
     st = [r.state for r in records]

@@ -1,4 +1,5 @@
-"""Material of the surface model (SPEC 1), in reduced units R = kappa = 1 internally.
+"""Material of the surface model (Quilliet 2012, sec. 2, eqs. (1)-(5)), in reduced units
+R = kappa = 1 internally.
 
 gamma (fvk) = Y2D R^2 / kappa = 12 (1 - nu^2) (R/d)^2, so d/R = sqrt(12 (1 - nu^2) / gamma).
 """
@@ -27,7 +28,7 @@ class Material:
 
     @classmethod
     def from_physical(cls, young_pa: float, thickness_m: float, poisson: float, radius_m: float) -> "Material":
-        """From a 3D shell: Y2D = Y3D d, kappa = Y3D d^3 / (12 (1 - nu^2)) (paper eqs. 2-3)."""
+        """From a 3D shell: Y2D = Y3D d, kappa = Y3D d^3 / (12 (1 - nu^2)) (Quilliet 2012, eqs. (2)-(3))."""
         return cls(fvk=12.0 * (1.0 - poisson**2) * (radius_m / thickness_m) ** 2, poisson=poisson)
 
     @property
@@ -41,7 +42,7 @@ class Material:
 
     @property
     def d_over_r(self) -> float:
-        """d/R = sqrt(12 (1 - nu^2) / gamma) (paper eq. 5)."""
+        """d/R = sqrt(12 (1 - nu^2) / gamma) (Quilliet 2012, eq. (5))."""
         return math.sqrt(12.0 * (1.0 - self.poisson**2) / self.fvk)
 
     @property
@@ -56,12 +57,12 @@ class Material:
 
     @property
     def surface_tension_eff(self) -> float:
-        """gamma_eff = (1 - nu^2) kappa / (2 R^2) (SPEC 2)."""
+        """gamma_eff = (1 - nu^2) kappa / (2 R^2) (Quilliet 2012, after eq. (6))."""
         return 0.5 * (1.0 - self.poisson**2)
 
     @property
     def spontaneous_curvature_eff(self) -> float:
-        """c0* = (1 + nu) / R (SPEC 2)."""
+        """c0* = (1 + nu) / R (Quilliet 2012, after eq. (6))."""
         return 1.0 + self.poisson
 
     @property
@@ -69,15 +70,16 @@ class Material:
         """l = R gamma^(-1/4): the length over which bending and stretching balance."""
         return self.fvk ** -0.25
 
-    # Theoretical references (SPEC 5), used for validation and reporting.
+    # Theoretical references (Quilliet 2012, eqs. (7)-(12), secs. 3-5), used for validation and
+    # reporting.
     @property
     def buckle1_dv_theory(self) -> float:
-        """(DeltaV/V)_buck1 = 6 (1 - nu) gamma^(-1/2) (paper eq. 8)."""
+        """(DeltaV/V)_buck1 = 6 (1 - nu) gamma^(-1/2) (Quilliet 2012, eq. (9))."""
         return 6.0 * (1.0 - self.poisson) / math.sqrt(self.fvk)
 
     @property
     def buckle1_pressure_theory(self) -> float:
-        """DeltaP_c / DeltaP_Landau = 2 / sqrt(3 (1 - nu^2)) (paper eq. 6)."""
+        """DeltaP_c / DeltaP_Landau = 2 / sqrt(3 (1 - nu^2)) (Quilliet 2012, eq. (7))."""
         return 2.0 / math.sqrt(3.0 * (1.0 - self.poisson**2))
 
     def linear_dv_over_v(self, pressure_over_landau: float) -> float:

@@ -1,7 +1,8 @@
 """Reference (rest) geometry: a triangulated sphere of radius R = 1, frozen once.
 
 The rest mesh is an icosphere (trimesh): 10 * 4^k + 2 vertices. Every energy is
-measured against this mesh, so the rest sphere is exactly stress-free (SPEC 2).
+measured against this mesh, so the rest sphere is exactly stress-free (as the shell of Quilliet
+2012, eq. (6)).
 """
 
 from __future__ import annotations

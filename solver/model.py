@@ -1,8 +1,8 @@
 """The discrete shell: rest geometry + material + precomputed per-face stiffnesses.
 
-Total energy E(x) = E_stretch(x) + E_bend(x) (both relative to the rest icosphere; SPEC 2)
-and the enclosed volume V(x). Values, gradients (3N,) and sparse Hessians over the fixed
-pattern of ReferenceGeometry, assembled with one scatter-add per call.
+Total energy E(x) = E_stretch(x) + E_bend(x) (both relative to the rest icosphere; Quilliet
+2012, eq. (6)) and the enclosed volume V(x). Values, gradients (3N,) and sparse Hessians over
+the fixed pattern of ReferenceGeometry, assembled with one scatter-add per call.
 """
 
 from __future__ import annotations
@@ -204,10 +204,10 @@ class CotangentShellModel(ShellModel):
 
 # The minimisable bending forms and how a run's provenance names them.
 BENDING_FORMS = {
-    "koiter": "midedge Koiter bending (SPEC 2)",
+    "koiter": "midedge Koiter bending (Quilliet 2012, eq. (6))",
     "koiter-tan": "midedge Koiter bending with tan(theta/2) hinge scalars (the same continuum energy; "
                   "diverges when faces fold onto each other)",
-    "cotangent": "vertex-form bending on the cotangent mean-curvature vector, mixed Voronoi areas (SPEC 2)",
+    "cotangent": "vertex-form bending on the cotangent mean-curvature vector, mixed Voronoi areas (Quilliet 2012, eq. (6))",
     "cotangent-perp": "vertex-form bending on the normal part of the cotangent mean-curvature vector "
                       "(Surface Evolver's star_perp form), mixed Voronoi areas",
 }

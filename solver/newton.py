@@ -1,7 +1,7 @@
 """Equilibrium at imposed volume: sparse Newton on the bordered (KKT) system.
 
 Minimise E(x) subject to V(x) = V_t. Stationarity: grad E = lambda grad V, with
-lambda = dE/dV = -DeltaP (DeltaP = P_ext - P_int, SPEC 2). Each iteration solves the
+lambda = dE/dV = -DeltaP (DeltaP = P_ext - P_int, Quilliet 2012, sec. 3.1). Each iteration solves the
 bordered system of linalg.py with the exact Hessian A = H_E - lambda H_V (membrane stress
 stiffness and pressure term included); its inertia tells whether A is positive on the
 constraint's tangent space. Where it is not, the step is regularised (A + mu I, mu raised

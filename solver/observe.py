@@ -1,4 +1,5 @@
-"""Shape observables of a deflated shell (SPEC 4): state, dimple axis, rim, depth, folds W.
+"""Shape observables of a deflated shell (Quilliet 2012, secs. 4.1-4.2): state, dimple axis, rim,
+depth, folds W.
 
 Pure functions of the current positions and the mesh. Method:
 - a sphere is fitted to the outer (undeformed) part; vertices well inside it form the
@@ -14,7 +15,7 @@ Pure functions of the current positions and the mesh. Method:
   vanishes as the rim nears the equator);
 - W is the dominant azimuthal Fourier mode (m >= 2) of the depth undulation in an annulus
   inside the rim (folds run inwards from the s-cones); the depression is ``polygonal``
-  when axisymmetry is lost (SPEC 4; paper section 4.1, first criterion): a mode W >= 3 (a
+  when axisymmetry is lost (Quilliet 2012, sec. 4.1, first criterion): a mode W >= 3 (a
   polygon; m = 2 is an oval rim) stands out of both the interior spectrum and the rim
   outline's own noise floor (SNR > snr_threshold) with a rim amplitude a_W >= min_amplitude
   r_rim (1 %, the image module's floor as well). The paper's second criterion, convex
@@ -257,7 +258,7 @@ def observe_surface(x: np.ndarray, faces: np.ndarray, *, d_over_r: float = 0.0, 
                     radius: float | None = None) -> SurfaceObservation:
     """State, W, rim and depth (:func:`observe_shape`, the observer of the solver and the tables)
     of a deflated shell given as any closed, outward-oriented triangle mesh, in any units and
-    frame, with DeltaV/V = 1 - V / V0 (SPEC 4).
+    frame, with DeltaV/V = 1 - V / V0.
 
     V0 and the reference radius R0 (V0 = 4/3 pi R0^3) come from ``x_rest`` (the same mesh at rest,
     vertex for vertex: then the depressed region is also found materially, as in the solver), else

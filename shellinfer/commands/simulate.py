@@ -92,7 +92,7 @@ def run(args) -> int:
     mat_note = 12 * (1 - args.poisson**2) / args.fvk
     if args.poisson > 0.5 or mat_note > 0.01:
         log.warning("outside the thin isotropic shell range (nu <= 1/2, 12(1-nu^2)/fvk << 1): "
-                    "the surface model then describes no isotropic thin shell (SPEC 1)")
+                    "the surface model then describes no isotropic thin shell (Quilliet 2012, sec. 2)")
     try:
         res = simulate(args.fvk, args.poisson, vertices=args.vertices, dv_max=args.dv_max, seed=args.seed,
                        out_dir=out, progress=not args.no_progress and sys.stderr.isatty(),

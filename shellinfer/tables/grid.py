@@ -1,9 +1,10 @@
 """The sweep grid: which (fvk, nu, seed, mesh) runs a lookup table is made of.
 
-Material relations (SPEC section 1): gamma = 12 (1 - nu^2) (R/d)^2, so
+Material relations (Quilliet 2012, sec. 2 and eq. (5)): gamma = 12 (1 - nu^2) (R/d)^2, so
 d/R = sqrt(12 (1 - nu^2) / gamma).
 
-Mesh rule (SPEC section 5): the rim width and the s-cone size scale with sqrt(d R), so a mesh edge
+Mesh rule (the project's; docs/tables.md, "Mesh per fvk"): the rim width and the s-cone size scale
+with sqrt(d R) (Quilliet 2012, sec. 4.2 and eq. (12)), so a mesh edge
 must be well below sqrt(d R). We take the smallest icosphere, never coarser than the solver's default
 level (10,242 vertices), whose area-equivalent edge a is at most ``MAX_EDGE_OVER_SQRT_DR`` = 0.4 of
 sqrt(d R) -- i.e. at least 2.5 edges across sqrt(d R) and, with the fold size l = 6.7 sqrt(d R),
@@ -32,14 +33,14 @@ DEFAULT_POISSON = (-0.8, -0.5, 0.0, 0.3, 0.5)
 
 
 def d_over_r_from_fvk(fvk, poisson):
-    """d/R = sqrt(12 (1 - nu^2) / gamma) (SPEC section 1)."""
+    """d/R = sqrt(12 (1 - nu^2) / gamma) (Quilliet 2012, eq. (5))."""
     fvk = np.asarray(fvk, dtype=float)
     poisson = np.asarray(poisson, dtype=float)
     return np.sqrt(12.0 * (1.0 - poisson**2) / fvk)
 
 
 def fvk_from_d_over_r(d_over_r, poisson):
-    """gamma = 12 (1 - nu^2) / (d/R)^2 (SPEC section 1)."""
+    """gamma = 12 (1 - nu^2) / (d/R)^2 (Quilliet 2012, sec. 2 and eq. (5))."""
     d_over_r = np.asarray(d_over_r, dtype=float)
     poisson = np.asarray(poisson, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):

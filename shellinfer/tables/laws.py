@@ -1,13 +1,13 @@
 """Fit the paper's master curves (Quilliet 2012) to a table's runs and draw one figure per law.
 
-Laws (SPEC section 5), with gamma = fvk, d/R = sqrt(12 (1 - nu^2) / gamma):
+Laws (Quilliet 2012, secs. 3-5), with gamma = fvk, d/R = sqrt(12 (1 - nu^2) / gamma):
 
-- folds: W_deflated = A (d/R)^b; paper A = 0.940 at b = -1/2 (fig. "W_moyenn").
-- first buckling volume: (DeltaV/V)_buck1 = sqrt(3 (1 - nu)/(1 + nu)) d/R (eq. Buck1 tridi);
+- folds: W_deflated = A (d/R)^b; paper A = 0.940 at b = -1/2 (sec. 4.2, fig. 9).
+- first buckling volume: (DeltaV/V)_buck1 = sqrt(3 (1 - nu)/(1 + nu)) d/R (eq. (8));
   reported as the median over runs of measured / theory.
-- first buckling pressure: DeltaP_c / DeltaP_Landau = 2 [3 (1 - nu^2)]^(-1/2) (eq. PressionBuckHutchinson).
+- first buckling pressure: DeltaP_c / DeltaP_Landau = 2 [3 (1 - nu^2)]^(-1/2) (eq. (7)).
 - second buckling volume: (DeltaV/V)_buck2 = A gamma^b, paper A = 8470, b = -1.085
-  (eq. CourbMaitresseBuck2); only runs with gamma >= 4170 (the paper's range) whose wrinkles
+  (eq. (10)); only runs with gamma >= 4170 (the paper's range) whose wrinkles
   appear on an existing axisymmetric bowl.
 - pressure master curve: DeltaP_min/Y3D (1 - nu^2)^x = a (d/R)^c for d/R >= 0.014; paper x = 0.773,
   a = 0.75, c = 2.5. With DeltaP_min/Y3D = (DeltaP_min/DeltaP_Landau) (d/R)^2.

@@ -1,4 +1,4 @@
-"""Discrete Koiter bending energy on a midedge shape operator (SPEC 2).
+"""Discrete Koiter bending energy on a midedge shape operator (Quilliet 2012, eq. (6)).
 
 Per face f with vertices (v0, v1, v2), edge basis e1 = v1 - v0, e2 = v2 - v0, the normal
 field interpolating the midedge normals n_i (edge opposite v_i, n_i = normalised mean of
@@ -14,9 +14,10 @@ bending energy of the face is
     K_f = B^T [A0_f kappa (nu t t^T + (1 - nu) S)] B,   ds = s - s_rest.
 On a rest sphere of radius R this equals the paper's 1/2 kappa (c - c0*)^2 + gamma_eff
 (c0* = (1 + nu)/R, gamma_eff = (1 - nu^2) kappa / 2R^2) plus the Gauss-Bonnet constant
--kappa (1 - nu) K: SPEC 2. Unlike dihedral-hinge energies it keeps the bending Poisson ratio
-nu, and the rest mesh is exactly force-free (ds = 0). Same construction as the midedge
-"average" formulation of the libshell library (Chen et al. 2018), written independently.
+-kappa (1 - nu) K (Quilliet 2012, eqs. (4) and (6), and the definitions after eq. (6)). Unlike
+dihedral-hinge energies it keeps the bending Poisson ratio nu, and the rest mesh is exactly
+force-free (ds = 0). Same construction as the midedge "average" formulation of the libshell
+library (Chen et al. 2018), written independently.
 """
 
 from __future__ import annotations

@@ -4,8 +4,9 @@
 with c_v = 2 H_v from the cotangent Laplacian of the positions (mean-curvature normal
 K_v = (1 / 2A_v) sum_j (cot a_ij + cot b_ij)(x_v - x_j) = 2 H_v n_v) and A_v the mixed
 Voronoi area of Meyer et al. (2003) (barycentric areas leave a ~15 % curvature error at the
-icosphere's five-fold vertices: NOTES). This is what Surface Evolver's
-star_perp_sq_mean_curvature computes. Value only: it is not minimised here.
+icosphere's five-fold vertices: c/2 = 1.146/R there instead of 1/R, measured by the project;
+mixed areas give c = 2/R within 1e-3 everywhere, tests/solver/test_energy.py). This is what
+Surface Evolver's star_perp_sq_mean_curvature computes. Value only: it is not minimised here.
 """
 
 import numpy as np
@@ -48,7 +49,7 @@ def mixed_areas_and_curvature(x, faces):
 
 
 def paper_bending_energy(x, faces, poisson, bending_modulus=1.0):
-    """sum_v A_v [1/2 kappa (c_v - c0*)^2 + gamma_eff] with R = 1 (SPEC 2)."""
+    """sum_v A_v [1/2 kappa (c_v - c0*)^2 + gamma_eff] with R = 1 (Quilliet 2012, eq. (6))."""
     A, c = mixed_areas_and_curvature(x, faces)
     c0 = 1.0 + poisson
     gamma_eff = 0.5 * (1.0 - poisson**2) * bending_modulus

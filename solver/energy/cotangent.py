@@ -1,4 +1,4 @@
-"""The paper's vertex form of the bending energy, minimisable (SPEC 2; paper eq. "Elastic energy").
+"""The paper's vertex form of the bending energy, minimisable (Quilliet 2012, eq. (6)).
 
     E_b = sum_v a_v [ 1/2 kappa (c_v - c0*)^2 + gamma_eff ],   c0* = (1 + nu)/R,
     gamma_eff = (1 - nu^2) kappa / (2 R^2),
@@ -19,7 +19,8 @@ The perp form is unsound as a *minimised* energy: it leaves mesh-scale modes wit
 area gradient unpenalised, and Newton finds them (fvk 6.06e4, nu 0.5, 10,242 vertices, dV/V 0.6:
 44 kappa of |g_t|^2 / 2a, a Koiter energy 41 kappa above its own value; docs/solver.md).
 Barycentric areas would leave a ~15 % curvature error at the icosphere's 12 five-fold vertices
-that refinement does not remove (NOTES); mixed areas leave ~1e-4 of the buckling force there.
+that refinement does not remove (c/2 = 1.146/R instead of 1/R, measured by the project); mixed
+areas leave ~1e-4 of the buckling force there.
 
 Derivatives: z_v = (g_v, N_v, a_v) is a sum of per-face terms of the face's 9 coordinates, so
     grad E = sum_v J_v^T dpsi,   H = sum_v [ J_v^T d2psi J_v + sum_{f, k} dpsi_k d2z_{f,k} ],

@@ -1,4 +1,4 @@
-"""Hookean in-plane energy on constant-strain triangles (SPEC 2; paper eq. "Elastic energy").
+"""Hookean in-plane energy on constant-strain triangles (Quilliet 2012, eq. (6), second term).
 
 Per face, with Green strain eps = 1/2 a0^-1 (a - a0) against the rest triangle,
     E_f = A0_f * Y2D / (2 (1 + nu)) [ tr(eps^2) + nu / (1 - nu) (tr eps)^2 ]

@@ -1,4 +1,5 @@
-"""The published-laws forward model reproduces the paper's laws and example points (SPEC 5)."""
+"""The published-laws forward model reproduces the paper's laws and example points (Quilliet 2012,
+eqs. (7)-(12), secs. 3-5)."""
 
 import numpy as np
 import pytest
@@ -25,7 +26,7 @@ def test_protocol_and_default():
 
 
 def test_paper_example_points():
-    # gamma = 9.33e3, nu = 0.5 -> d/R = 0.031 buckles at dV/V ~ 0.03 (paper fig. DefEnergies)
+    # gamma = 9.33e3, nu = 0.5 -> d/R = 0.031 buckles at dV/V ~ 0.03 (Quilliet 2012, fig. 5)
     x = d_over_r_from(9.33e3, 0.5)
     assert x == pytest.approx(0.031, rel=0.01)
     assert buckle1_volume(x, 0.5) == pytest.approx(0.031, rel=0.05)

@@ -91,7 +91,7 @@ def test_rest_sphere_nearly_force_free_and_scale_stationary(vertices, form):
     lam = (gE @ gV) / (gV @ gV)
     f = np.abs(gE - lam * gV).reshape(-1, 3).max(1) / g.vertex_areas()
     assert f.max() < 1e-3 * m.material.landau_pressure  # 2e-4 measured at 642-10,242 vertices
-    # Stationary under x -> (1 + e) x: the c0* and gamma_eff terms cancel (SPEC 2).
+    # Stationary under x -> (1 + e) x: the c0* and gamma_eff terms cancel (Quilliet 2012, eq. (6)).
     e = 1e-5
     dE = (m.energy((1 + e) * g.x0) - m.energy((1 - e) * g.x0)) / (2 * e)
     assert abs(dE) < 1e-4 * m.energy_terms(g.x0)["total"]

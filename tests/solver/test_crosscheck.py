@@ -1,7 +1,7 @@
 """Cross-check of the two bending discretisations on a buckled equilibrium: the minimised
 discrete Koiter energy against the paper's vertex form (cotangent mean curvature, mixed
 Voronoi areas, c0* and gamma_eff), measured relative to the rest sphere. They are the same
-continuum energy (SPEC 2); on buckled states of 2,562 vertices they agree within ~4 %."""
+continuum energy (Quilliet 2012, eq. (6)); on buckled states of 2,562 vertices they agree within ~4 %."""
 
 import numpy as np
 import pytest

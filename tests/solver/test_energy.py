@@ -86,7 +86,8 @@ def test_uniform_scaling_matches_continuum_energies(form):
 
 
 def test_cotangent_form_curvature_on_sphere():
-    """Mixed Voronoi areas: c = 2/R at every vertex, five-fold ones included (NOTES)."""
+    """Mixed Voronoi areas: c = 2/R at every vertex, five-fold ones included (barycentric areas
+    give c/2 = 1.146/R there, measured by the project)."""
     m = build_model(Material(1e4, 0.3), 2562)
     A, c = cotan.mixed_areas_and_curvature(m.geometry.x0, m.geometry.faces)
     assert np.abs(c - 2.0).max() < 1e-3

@@ -1,5 +1,5 @@
-"""Newton at imposed volume: pre-buckling pressure against the linear law (SPEC 5), inertia,
-and the simulate API / CLI contract."""
+"""Newton at imposed volume: pre-buckling pressure against the linear law (Quilliet 2012,
+sec. 3.2), inertia, and the simulate API / CLI contract."""
 
 import json
 import subprocess

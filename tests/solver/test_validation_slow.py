@@ -1,4 +1,5 @@
-"""The solver against the paper's published results (SPEC 5), on 10,242 vertices.
+"""The solver against the paper's published results (Quilliet 2012, eqs. (7)-(12), secs. 3-5), on
+10,242 vertices.
 
 Slow (minutes to tens of minutes each on 2 cores): run with
     cd tests && python -m pytest -q --rootdir=.. -c ../pyproject.toml -m slow solver

@@ -33,7 +33,7 @@ def test_provenance(table):
 
 
 def test_first_buckling_volume_within_20_percent(table):
-    """(dV/V)_buck1 = sqrt(3 (1 - nu)/(1 + nu)) d/R (paper eq. Buck1 tridi), median within 20 %
+    """(dV/V)_buck1 = sqrt(3 (1 - nu)/(1 + nu)) d/R (Quilliet 2012, eq. (8)), median within 20 %
     and every run within 30 % (the recorded value is the last spherical equilibrium, up to one
     step of 8 % of the theory below the true point)."""
     runs = table.runs
