@@ -111,11 +111,13 @@ def sample_from_args(args, problem):
     return infer(problem, seed=args.seed, settings=settings, previous=previous)
 
 
-def write_outputs(args, post, *, extra: dict | None = None, report_kw: dict | None = None) -> None:
-    """summary.json (+ ``extra`` top-level keys), chain.npz, report.html; one summary line per quantity."""
+def write_outputs(args, post, *, out: str | None = None, quiet: bool = False, extra: dict | None = None,
+                  report_kw: dict | None = None) -> None:
+    """summary.json (+ ``extra`` top-level keys), chain.npz, report.html in ``out`` (default --out);
+    one summary line per quantity on stdout unless ``quiet``."""
     from ..inference import write_json
 
-    out = args.out
+    out = out or args.out
     doc = post.to_json_dict()
     doc.update(extra or {})
     post.save_chain(os.path.join(out, "chain.npz"))
@@ -124,6 +126,8 @@ def write_outputs(args, post, *, extra: dict | None = None, report_kw: dict | No
         from ..report import write_report
 
         write_report(os.path.join(out, "report.html"), post, **(report_kw or {}))
+    if quiet:
+        return
     for name in ("d_over_r", "poisson", "young_pa", "thickness_um"):
         q = doc["parameters"][name]
         if q["identified"]:

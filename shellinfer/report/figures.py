@@ -8,14 +8,19 @@ import logging
 
 import numpy as np
 
+from ..conventions import FOLDS_MIN
 from ..forward import folds_deflated
+from .predictive import count_probabilities, folds_check
 
 log = logging.getLogger(__name__)
 
-_AXIS_LABELS = {
+#: The sd band counts as widened (and the nominal scatter is drawn too) above this ratio.
+WIDENED_RATIO = 1.05
+
+AXIS_LABELS = {
     "log10_d_over_r": "log10 d/R",
-    "poisson": "nu",
-    "dv_over_v": "DeltaV/V",
+    "poisson": "\u03bd",
+    "dv_over_v": "\u0394V/V",
     "log10_young_pa": "log10 Y3D/Pa",
 }
 
@@ -38,7 +43,7 @@ def sampled_matrix(post):
         "dv_over_v": s["dv_over_v"],
         "log10_young_pa": np.log10(s["young_pa"]) if "young_pa" in s else None,
     }
-    return np.column_stack([cols[n] for n in names]), [_AXIS_LABELS[n] for n in names]
+    return np.column_stack([cols[n] for n in names]), [AXIS_LABELS[n] for n in names]
 
 
 def corner_figure(post, fig=None):
@@ -76,45 +81,104 @@ def corner_figure(post, fig=None):
     return fig
 
 
-def folds_predictive_figure(post, fig=None):
-    """Posterior predictive of W against the paper's law W = 0.940 (d/R)^-1/2.
+def _scatter_used(post, d_over_r):
+    """Forward-model mean W and the total sd the likelihood uses (model scatter, widened outside the
+    W law's DeltaV/V window, and the measurement sd in quadrature) along ``d_over_r``, at the
+    posterior medians of nu and DeltaV/V; NaN where the model is not defined."""
+    nu = float(np.median(post.samples["poisson"]))
+    dv = float(np.median(post.samples["dv_over_v"]))
+    pred = post.problem.forward.predict(d_over_r, nu, dv)
+    sd = post.problem.likelihood.folds_total_sd(pred)
+    ok = np.asarray(pred.valid, bool)
+    return np.where(ok, pred.folds_mean, np.nan), np.where(ok, sd, np.nan), dv
 
-    Left: the law (with the forward model's +-sd band), posterior draws of (d/R, replicated W), the
-    observed W. Right: the replicated W distribution against the observed count."""
-    fig = _figure(fig, figsize=(9, 3.6))
-    ax, ax2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.6, 1]})
-    dom = post.problem.forward.domain()
-    lo, hi = dom.d_over_r_bounds(np.array([0.0]))
-    grid = np.geomspace(lo.min() / 1.5, hi.max() * 1.2, 200)
-    w = folds_deflated(grid)
-    scatter = getattr(post.problem.forward, "folds_scatter", 1.0)
-    ax.fill_between(grid, w - scatter, w + scatter, color="tab:blue", alpha=0.15, lw=0)
-    ax.plot(grid, w, color="tab:blue", label="paper: W = 0.940 (d/R)^-1/2")
+
+def _shade_not_polygonal(ax, vertical: bool) -> None:
+    """Grey band over the counts a polygonal capsule cannot have (W < FOLDS_MIN)."""
+    edge = FOLDS_MIN - 0.5
+    span = ax.axvspan if vertical else ax.axhspan
+    span(-0.5 if vertical else 0.0, edge, color="0.85", lw=0, zorder=0, label=f"W < {FOLDS_MIN}: not polygonal")
+
+
+def _law_panel(ax, post, check) -> None:
+    """W against d/R: the forward model's mean with the sd the likelihood actually used, posterior
+    draws of (d/R, replicated W), the observed count."""
     x = post.samples["d_over_r"]
-    rng = np.random.default_rng(0)  # jitter only, for display
-    take = rng.choice(len(x), size=min(len(x), 1500), replace=False)
+    lo, hi = np.quantile(x, [0.005, 0.995])
+    grid = np.geomspace(lo / 1.5, hi * 1.5, 200)
+    mean, sd, dv = _scatter_used(post, grid)
+    nominal = getattr(post.problem.forward, "folds_scatter", None)
+    widened = nominal is not None and np.nanmax(sd) > WIDENED_RATIO * nominal
+    _shade_not_polygonal(ax, vertical=False)
+    ax.fill_between(grid, mean - sd, mean + sd, color="tab:blue", alpha=0.18, lw=0,
+                    label=f"\u00b11 sd used (\u0394V/V = {dv:.2f}" + (", widened)" if widened else ")"))
+    if widened:
+        for sign in (-1, 1):
+            ax.plot(grid, mean + sign * nominal, color="tab:blue", ls=":", lw=0.9,
+                    label=f"\u00b1{nominal:g} nominal scatter" if sign > 0 else None)
+    ax.plot(grid, mean, color="tab:blue", label=f"model mean ('{post.problem.forward.name}')")
+    if post.problem.forward.name != "laws":
+        ax.plot(grid, folds_deflated(grid), color="k", ls="--", lw=0.8, label="paper: W = 0.940 (d/R)$^{-1/2}$")
     obs = post.problem.observation
-    if post.folds_replicated is not None:
+    top = FOLDS_MIN + 2.0
+    if check is not None:
+        rng = np.random.default_rng(0)  # jitter only, for display
+        take = rng.choice(len(x), size=min(len(x), 1500), replace=False)
         wrep = post.folds_replicated
-        ax.scatter(x[take], wrep[take] + rng.uniform(-0.25, 0.25, len(take)), s=3, color="0.3", alpha=0.35, label="posterior predictive")
+        ax.scatter(x[take], wrep[take] + rng.uniform(-0.25, 0.25, len(take)), s=3, color="0.3", alpha=0.35,
+                   label="posterior draws (d/R, replicated W)")
         ax.axhline(obs.folds, color="tab:red", lw=1.2, label=f"observed W = {obs.folds:g}")
-        bins = np.arange(wrep.min() - 0.5, max(wrep.max(), obs.folds) + 1.5)
-        ax2.hist(wrep, bins=bins, color="0.6", density=True, label="replicated W")
-        ax2.axvline(obs.folds, color="tab:red", lw=1.5, label="observed")
-        p = post.checks["folds_predictive"]["p_value"]
-        ax2.set_title(f"posterior predictive p = {p:.2f}", fontsize=9)
-        ax2.legend(fontsize=7)
+        top = max(top, float(np.max(wrep)), obs.folds)
     else:
         q = np.quantile(x, [0.05, 0.95])
         ax.axvspan(q[0], q[1], color="0.8", alpha=0.5, label="90 % interval of d/R")
+    top = max(top, float(np.nanmax(mean + sd)))
+    from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
+
+    ax.set_xscale("log")
+    ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))  # a short log axis: label 1, 2, 5 x 10^k
+    ax.xaxis.set_major_formatter(LogFormatterSciNotation(labelOnlyBase=False))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlim(grid[0], grid[-1])
+    ax.set_ylim(0, top + 1.5)
+    ax.set_xlabel("relative thickness d/R")
+    ax.set_ylabel("fold count W")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
+
+
+def _count_panel(ax, post, check) -> None:
+    """P(replicated W = k) with the observed count and the 90 % predictive interval."""
+    from matplotlib.ticker import MaxNLocator
+
+    k, p = count_probabilities(post.folds_replicated)
+    _shade_not_polygonal(ax, vertical=True)
+    ax.axvspan(check.lo - 0.5, check.hi + 0.5, color="tab:blue", alpha=0.10, lw=0, label="90 % predictive interval")
+    colours = np.where(k == check.observed, "tab:red", "0.55")
+    ax.bar(k, p, width=0.85, color=colours, label="replicated W")
+    ax.set_xlim(-0.5, max(k[-1], check.observed) + 1.5)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_title(f"P(W$_{{rep}}$ = {check.observed}) = {check.p_observed:.2f}  (observed: red)", fontsize=9)
+    ax.set_xlabel("fold count W")
+    ax.set_ylabel("probability")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=1, frameon=False)
+
+
+def folds_predictive_figure(post, fig=None):
+    """Posterior predictive of W (paper's law W = 0.940 (d/R)^-1/2 for the 'laws' forward model).
+
+    Left: the forward model's W with the sd the likelihood used, posterior draws of (d/R, replicated
+    W), the observed W. Right: the distribution of replicated W against the observed count. Counts
+    below FOLDS_MIN (no polygon) are shaded."""
+    fig = _figure(fig, figsize=(9.5, 4.6))
+    ax, ax2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.5, 1]})
+    obs = post.problem.observation
+    check = folds_check(post.folds_replicated, obs.folds if obs.uses_folds else None)
+    _law_panel(ax, post, check)
+    if check is not None:
+        _count_panel(ax2, post, check)
+    else:
         ax2.text(0.5, 0.5, "no fold count observed\n(state only)", ha="center", va="center", transform=ax2.transAxes)
         ax2.set_axis_off()
-    ax.set_xscale("log")
-    ax.set_xlabel("d/R")
-    ax.set_ylabel("W (folds)")
-    ax.set_ylim(0, max(np.max(w[grid > lo.min()]) * 1.1, (obs.folds or 0) + 3))
-    ax.legend(fontsize=7, loc="upper right")
-    ax2.set_xlabel("W")
     fig.tight_layout()
     return fig
 
@@ -128,8 +192,9 @@ def poisson_figure(post, fig=None):
     ax.hist(post.prior_samples["poisson"], bins=bins, density=True, histtype="step", color="0.5", label="prior")
     ax.hist(post.samples["poisson"], bins=bins, density=True, histtype="stepfilled", alpha=0.5, color="tab:green", label="posterior")
     info = post.checks["poisson_information"]
-    ax.set_title(f"nu: sd ratio {info['sd_ratio']:.2f}, KL {info['kl_nats']:.2f} nats", fontsize=9)
-    ax.set_xlabel("nu")
+    ax.set_title(f"\u03bd: sd ratio {info['sd_ratio']:.2f}, KL {info['kl_nats']:.2f} nats", fontsize=9)
+    ax.set_xlabel("Poisson ratio \u03bd")
+    ax.set_ylabel("probability density")
     ax.legend(fontsize=7)
     fig.tight_layout()
     return fig
@@ -145,7 +210,7 @@ def trace_figure(post, fig=None):
     for k, ax in enumerate(axes):
         ax.plot(steps, chain[:, :, k], color="k", alpha=0.15, lw=0.5)
         ax.axvspan(0, post.diagnostics.burn, color="tab:orange", alpha=0.2, lw=0)
-        ax.set_ylabel(_AXIS_LABELS[names[k]], fontsize=8)
+        ax.set_ylabel(AXIS_LABELS[names[k]], fontsize=8)
     axes[-1].set_xlabel("step")
     fig.tight_layout()
     return fig

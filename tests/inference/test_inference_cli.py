@@ -43,6 +43,8 @@ def test_infer_writes_summary_report_chain(tmp_path, capsys):
     "argv",
     [
         ["--folds", "-2"],
+        ["--folds", "2"],
+        ["--folds", "7.5"],
         ["--folds", "8", "--folds-sd", "0"],
         ["--folds", "8", "--dv-over-v", "0.5", "--dv-sd", "-0.1"],
         ["--folds", "8", "--poisson-range", "-1.2", "0.5"],
@@ -59,16 +61,12 @@ def test_bad_input_one_line_exit_2(argv, tmp_path, capsys):
 
 
 def test_tables_forward_fails_clearly_when_absent(tmp_path, capsys):
-    try:
-        from shellinfer.tables import load_table
-
-        load_table()
-        pytest.skip("a lookup table has shipped")
-    except Exception:
-        pass
-    rc = main(["infer", "--folds", "8", "--forward", "tables", "--out", str(tmp_path / "t")])
+    """--forward tables with a folder holding no table: one line, exit 1 (the input is not usable)."""
+    empty = tmp_path / "no_table"
+    empty.mkdir()
+    rc = main(["infer", "--folds", "8", "--forward", "tables", "--table", str(empty), "--out", str(tmp_path / "t")])
     err = capsys.readouterr().err
-    assert rc == 1 and err.startswith("shellinfer: ") and "table" in err
+    assert rc == 1 and err.startswith("shellinfer: ") and "table" in err and err.count("\n") == 1
 
 
 # ---- analyse ---------------------------------------------------------------------------------
@@ -107,7 +105,7 @@ def _png(path):
 def test_analyse_with_a_measurement_double(tmp_path, monkeypatch):
     import shellinfer.image as image_pkg
 
-    def write_overlay(image_path, measurements, out_png):
+    def write_overlay(image_path, measurements, out_png, **kw):
         _png(out_png)
 
     monkeypatch.setattr(image_pkg, "measure_image", lambda path, pixel_size_um=None: [_Measured()], raising=False)
@@ -132,23 +130,14 @@ def test_analyse_unreadable_image_exit_2(tmp_path, capsys):
     bad.write_bytes(b"not an image at all")
     rc = main(["analyse", str(bad), "--pixel-size-um", "0.5", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
-    import shellinfer.image as image_pkg
-
-    if not hasattr(image_pkg, "measure_image"):
-        assert rc == 1 and "image module" in err  # not built yet: a clear line, no traceback
-    else:
-        assert rc == 2 and err.startswith("shellinfer: ") and err.count("\n") == 1
+    assert rc == 2 and err.startswith("shellinfer: ") and err.count("\n") == 1
     rc = main(["analyse", str(tmp_path / "missing.png"), "--pixel-size-um", "0.5", "--out", str(tmp_path / "o")])
-    assert rc in (1, 2) and capsys.readouterr().err.startswith("shellinfer: ")
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith("shellinfer: ") and "no such file" in err
 
 
 def test_analyse_real_image_module(tmp_path):
-    image_pkg = pytest.importorskip("shellinfer.image")
-    if not hasattr(image_pkg, "measure_image"):
-        pytest.skip("shellinfer.image.measure_image not available yet")
     sample = os.path.join(os.path.dirname(__file__), "..", "..", "examples", "data", "capsule_polygonal.png")
-    if not os.path.exists(sample):
-        pytest.skip("no bundled micrograph yet")
     out = tmp_path / "real"
     rc = main(["analyse", sample, "--pixel-size-um", "0.5", "--out", str(out)] + FAST)
     assert rc == 0
