@@ -25,6 +25,7 @@ To switch the CLI default to the tables once they ship, change :data:`DEFAULT_FO
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -333,6 +334,9 @@ class TablesForward:
     def describe(self) -> str:
         desc = getattr(self.table, "describe", None)
         text = desc() if callable(desc) else "lookup tables interpolated in (log fvk, nu, dV/V)"
+        path = getattr(self.table, "path", None)
+        if path is not None:  # a report names the table's file, not where it lies on this machine
+            text = text.replace(str(path), os.path.basename(str(path)))
         return (
             f"Lookup tables of the shellinfer solver (forward model '{self.name}', version {self.version}), "
             f"multilinear interpolation, no extrapolation. State probabilities renormalised over the three "

@@ -67,6 +67,13 @@ MODEL_STATUS = (
     "\"Fold count W\")."
 )
 
+TABLES_FOLDS_STATUS = (
+    "The tables' fold count comes from shellinfer's solver on 10,242-vertex meshes, which resolve the rim "
+    "but not the s-cone tips (faces fold there in deep states): it is not a mesh-converged result of the "
+    "continuum model, and it does not follow the paper's W ∝ (d/R)^(−1/2) (README, \"Limits\"; "
+    "docs/solver.md, \"Fold count W\")."
+)
+
 IMAGE_METHOD = (
     "with shellinfer's image module: R by a circle fit to the outline, \u0394V/V = (1 \u2212 cos \u03b8)\u00b2 "
     "(2 + cos \u03b8)/2 from the depression rim seen face-on (sin \u03b8 = r_rim/R), the state and W from "
@@ -218,6 +225,8 @@ def caveats(post) -> list[str]:
     out = [readable_flag(f) for f in post.flags]
     if p.forward.name == "laws" and obs.uses_folds:
         out.append(MODEL_STATUS)
+    if p.forward.name == "tables" and obs.uses_folds:
+        out.append(TABLES_FOLDS_STATUS)
     if obs.state is None:
         out.append(f"The shape state was not given; it was assumed {obs.effective_state.replace('_', ' ')} "
                    f"from W {'> 0' if obs.folds else '= 0'}.")

@@ -144,3 +144,14 @@ def test_predictive_table_in_the_report(typed):
     html = typed[1]
     assert "P(W_rep = 9)" in html and "90% predictive interval" in html and "verdict" in html
     assert "p = 1.00" not in html
+
+
+def test_tables_forward_carries_its_own_fold_caveat(typed):
+    """With the shipped tables the fold caveat is the tables' (unresolved tips), not the paper law's;
+    and the report names the table's file, not where it lies on this machine."""
+    post = typed[0]
+    tables = make_forward("tables")
+    on_tables = dataclasses.replace(post, problem=dataclasses.replace(post.problem, forward=tables))
+    texts = " ".join(caveats(on_tables))
+    assert "s-cone tips" in texts and "does not reproduce" not in texts
+    assert str(tables.table.path) not in tables.describe()
