@@ -33,6 +33,18 @@ import numpy as np
 from scipy.special import ndtr
 
 from .errors import InputError, TableError
+# The laws live in shellinfer.laws (one definition each); re-exported here, where the 'laws'
+# forward model uses them.
+from .laws import (  # noqa: F401 (re-exported)
+    FOLDS_WINDOW,
+    buckle1_volume,
+    buckle2_volume,
+    d_over_r_from,
+    folds_deflated,
+    fvk_from,
+    pressure_min_over_landau,
+    pressure_prebuckling_over_landau,
+)
 
 log = logging.getLogger(__name__)
 
@@ -101,59 +113,8 @@ class ForwardDomain:
         poisson = np.asarray(poisson, dtype=float)
         inside_nu = (poisson >= self.poisson_min) & (poisson <= self.poisson_max)
         with np.errstate(invalid="ignore", divide="ignore"):
-            fvk = 12.0 * (1.0 - poisson**2) / d_over_r**2
+            fvk = fvk_from(d_over_r, poisson)
         return inside_nu & (d_over_r > 0) & (fvk >= self.fvk_min) & (fvk <= self.fvk_max)
-
-
-def fvk_from(d_over_r, poisson):
-    """Foppl-von Karman number gamma = 12 (1 - nu^2) (R/d)^2 (Quilliet 2012, sec. 2, with eq. (5))."""
-    return 12.0 * (1.0 - np.asarray(poisson, dtype=float) ** 2) / np.asarray(d_over_r, dtype=float) ** 2
-
-
-def d_over_r_from(fvk, poisson):
-    """d/R = sqrt(12 (1 - nu^2) / gamma) (Quilliet 2012, eq. (5))."""
-    return np.sqrt(12.0 * (1.0 - np.asarray(poisson, dtype=float) ** 2) / np.asarray(fvk, dtype=float))
-
-
-# --- The published laws (Quilliet 2012) -------------------------------------------------------
-
-
-def buckle1_volume(d_over_r, poisson):
-    """First (sphere -> bowl) buckling volume, Quilliet 2012, eq. (8):
-    (DeltaV/V)_buck1 = sqrt(3 (1 - nu) / (1 + nu)) d/R."""
-    nu = np.asarray(poisson, dtype=float)
-    return np.sqrt(3.0 * (1.0 - nu) / (1.0 + nu)) * np.asarray(d_over_r, dtype=float)
-
-
-def buckle2_volume(d_over_r, poisson):
-    """Second (bowl -> polygonal) buckling volume, Quilliet 2012, eqs. (11) and (10):
-    (DeltaV/V)_buck2 = 571 ((d/R) / sqrt(1 - nu^2))^2.17 (= 8470 gamma^-1.085).
-    Values above 1 mean no polygonal depression (gamma < 4170)."""
-    nu = np.asarray(poisson, dtype=float)
-    return 571.0 * (np.asarray(d_over_r, dtype=float) / np.sqrt(1.0 - nu**2)) ** 2.17
-
-
-def folds_deflated(d_over_r):
-    """Fold count when deeply deflated (0.53 <= DeltaV/V <= 0.76), Quilliet 2012, sec. 4.2, fig. 9
-    (and eq. (12)):
-    W_deflated = 0.940 (d/R)^-1/2, i.e. fold size 2 pi R / W = 6.7 sqrt(d R)."""
-    return 0.940 / np.sqrt(np.asarray(d_over_r, dtype=float))
-
-
-def pressure_prebuckling_over_landau(d_over_r, poisson, dv_over_v):
-    """Linear pre-buckling response (Quilliet 2012, sec. 3.2, the unnumbered equation before eq. (8),
-    after Knoche 2011):
-    DeltaV/V = 3 (1 - nu)/2 (R/d) DeltaP/Y3D  =>  DeltaP/DeltaP_Landau = 2 (DeltaV/V) / (3 (1 - nu) d/R).
-    At the buckling volume it equals the Hutchinson pressure 2 / sqrt(3 (1 - nu^2))."""
-    nu = np.asarray(poisson, dtype=float)
-    return 2.0 * np.asarray(dv_over_v, dtype=float) / (3.0 * (1.0 - nu) * np.asarray(d_over_r, dtype=float))
-
-
-def pressure_min_over_landau(d_over_r, poisson):
-    """Post-buckling pressure minimum, paper master curve (Quilliet 2012, sec. 5, fig. 11):
-    DeltaP_min / Y3D (1 - nu^2)^0.773 = 0.75 (d/R)^2.5  =>  DeltaP_min/DeltaP_Landau = 0.75 (d/R)^0.5 (1 - nu^2)^-0.773."""
-    nu = np.asarray(poisson, dtype=float)
-    return 0.75 * np.sqrt(np.asarray(d_over_r, dtype=float)) * (1.0 - nu**2) ** -0.773
 
 
 @dataclass(frozen=True)
@@ -191,7 +152,7 @@ class LawsForward:
     prebuckling_rel_sd: float = 0.05
     plateau_rel_sd: float = 0.15
     thin_rel_sd: float = 0.50
-    folds_range: tuple = (0.53, 0.76)
+    folds_range: tuple = FOLDS_WINDOW
     fvk_min: float = 8.0e2
     fvk_max: float = 4.7e5
     poisson_min: float = -0.95

@@ -32,8 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from ._io import atomic_write, json_default
+from .records import EquilibriumRecord
 
 FORMAT = "shellinfer-deflation-checkpoint"
 FORMAT_VERSION = 1
@@ -116,8 +117,6 @@ def save_checkpoint(path, ckpt: DeflationCheckpoint):
 
 def load_checkpoint(path) -> DeflationCheckpoint:
     """Read a checkpoint written by ``save_checkpoint``; CheckpointError if it is not one."""
-    from .deflate import EquilibriumRecord
-
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as z:

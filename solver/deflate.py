@@ -20,14 +20,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..laws import FOLDS_WINDOW, folds_deflated_stats
 from .material import Material
 from .model import ShellModel
+from .records import EquilibriumRecord
 from .checkpoint import CheckpointError, DeflationCheckpoint, check_fingerprint, run_fingerprint
 from .interrupt import StopRequest
 from .newton import NewtonSettings, NewtonSolver
 from .observe import observe_shape
 from .energy import bending
 from .mesh import axis_frame, folded_edge_count, hinge_angles, perturb
+
+#: A step after which the pressure fell below this fraction of the previous one was abrupt (a snap
+#: between branches): the next step is cut to a quarter. Deliberately looser than
+#: BUCKLE_PRESSURE_DROP: the step control reacts to smaller snaps (e.g. a W change) too.
+STEP_PRESSURE_DROP = 0.8
+
+#: The first buckling is the first equilibrium that is not spherical or whose pressure fell below
+#: this fraction of the previous one (the pressure drop of the sphere -> bowl snap, Quilliet 2012,
+#: sec. 3.2); the last spherical equilibrium before it is the buckling point.
+BUCKLE_PRESSURE_DROP = 0.7
 
 log = logging.getLogger(__name__)
 
@@ -77,45 +89,6 @@ class DeflationSettings:
     # a high-fvk run (about half of its hours) would be computed for nothing. Like dv_max it only
     # decides where to stop, so it is not part of a checkpoint's fingerprint.
     stop_when_folded: bool = False
-
-
-@dataclass
-class EquilibriumRecord:
-    """One row of the trajectory (reduced units: R = kappa = 1)."""
-
-    step: int
-    dv_over_v: float
-    pressure_over_landau: float
-    pressure: float
-    energy_stretch: float
-    energy_bend: float
-    energy_surface: float
-    energy_koiter: float
-    energy_total: float
-    state: str
-    folds: int
-    folds_candidate: int
-    fold_snr: float
-    rim_convexity: float
-    n_dimples: int
-    rim_radius_over_r: float
-    rim_angle_rad: float
-    depth_over_r: float
-    stable: object
-    newton_iterations: int
-    escapes: int
-    residual: float
-    hold_force: float
-    pin_reaction: float
-    converged: bool
-    wall_seconds: float
-    event: str = ""                # protocol action here: "W4 -> W6 (dE -2.31)" (fold probe), "hold released ..."
-    # Mesh resolution (solver 0.7.2; NaN / -1 in records of earlier versions): the largest dihedral
-    # angle between adjacent faces, and the edges whose faces are folded past 90 deg onto each other
-    # (unresolved by the mesh: the midedge bending energy saturates there, mesh.hinge_angles). The
-    # rest sphere: 1.4 deg at 10,242 vertices.
-    hinge_angle_max_deg: float = float("nan")
-    folded_edges: int = -1
 
 
 def observe(model: ShellModel, x: np.ndarray):
@@ -315,7 +288,7 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
         dvs = [dvs[-1], dv_new]
         # Abrupt: leaving the sphere or a pressure drop (axisymmetric <-> polygonal is gradual).
         abrupt = (on_spherical_branch(records[:-1]) and not on_spherical_branch(records)) or \
-            rec.pressure_over_landau < 0.8 * prev.pressure_over_landau
+            rec.pressure_over_landau < STEP_PRESSURE_DROP * prev.pressure_over_landau
         if abrupt:
             step = max(settings.step_min, 0.25 * step)
         elif eq.iterations > settings.step_shrink_iterations:
@@ -496,7 +469,7 @@ def transitions(records, material: Material) -> dict:
     out = dict(buckle1_dv_over_v=None, buckle1_dv_upper=None, buckle1_pressure_over_landau=None,
                buckle2_dv_over_v=None, folds_deflated=None, folds_deflated_sd=None,
                pressure_min_over_landau=None, direct_to_polygonal=None, multi_dimple_steps=0)
-    i1 = next((i for i in range(1, len(records)) if st[i] != "spherical" or p[i] < 0.7 * p[i - 1]), None)
+    i1 = next((i for i in range(1, len(records)) if st[i] != "spherical" or p[i] < BUCKLE_PRESSURE_DROP * p[i - 1]), None)
     if i1 is not None:
         out["buckle1_dv_over_v"] = float(dv[i1 - 1])  # last spherical equilibrium (pressure maximum)
         out["buckle1_dv_upper"] = float(dv[i1])
@@ -508,8 +481,10 @@ def transitions(records, material: Material) -> dict:
         if i2 is not None and not out["direct_to_polygonal"]:
             out["buckle2_dv_over_v"] = float(dv[i2])
         out["multi_dimple_steps"] = int(sum(s == "multi" for s in after))
-    sel = [r.folds for r in records if 0.53 <= r.dv_over_v <= 0.76 and r.state == "polygonal"]
+    lo, hi = FOLDS_WINDOW
+    sel = [r.folds for r in records if lo <= r.dv_over_v <= hi and r.state == "polygonal"]
     if sel:
-        out["folds_deflated"] = float(np.mean(sel))
-        out["folds_deflated_sd"] = float(np.std(sel))
+        mean, sd = folds_deflated_stats(sel)
+        out["folds_deflated"] = mean
+        out["folds_deflated_sd"] = sd if np.isfinite(sd) else None
     return out

@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .. import laws
+
 
 @dataclass(frozen=True)
 class Material:
@@ -29,7 +31,7 @@ class Material:
     @classmethod
     def from_physical(cls, young_pa: float, thickness_m: float, poisson: float, radius_m: float) -> "Material":
         """From a 3D shell: Y2D = Y3D d, kappa = Y3D d^3 / (12 (1 - nu^2)) (Quilliet 2012, eqs. (2)-(3))."""
-        return cls(fvk=12.0 * (1.0 - poisson**2) * (radius_m / thickness_m) ** 2, poisson=poisson)
+        return cls(fvk=float(laws.fvk_from(thickness_m / radius_m, poisson)), poisson=poisson)
 
     @property
     def stretch_modulus(self) -> float:
@@ -43,7 +45,7 @@ class Material:
     @property
     def d_over_r(self) -> float:
         """d/R = sqrt(12 (1 - nu^2) / gamma) (Quilliet 2012, eq. (5))."""
-        return math.sqrt(12.0 * (1.0 - self.poisson**2) / self.fvk)
+        return float(laws.d_over_r_from(self.fvk, self.poisson))
 
     @property
     def thin_shell_valid(self) -> bool:
@@ -74,13 +76,14 @@ class Material:
     # reporting.
     @property
     def buckle1_dv_theory(self) -> float:
-        """(DeltaV/V)_buck1 = 6 (1 - nu) gamma^(-1/2) (Quilliet 2012, eq. (9))."""
-        return 6.0 * (1.0 - self.poisson) / math.sqrt(self.fvk)
+        """(DeltaV/V)_buck1 = sqrt(3 (1 - nu)/(1 + nu)) d/R = 6 (1 - nu) gamma^(-1/2) (Quilliet 2012,
+        eqs. (8)-(9))."""
+        return float(laws.buckle1_volume(self.d_over_r, self.poisson))
 
     @property
     def buckle1_pressure_theory(self) -> float:
         """DeltaP_c / DeltaP_Landau = 2 / sqrt(3 (1 - nu^2)) (Quilliet 2012, eq. (7))."""
-        return 2.0 / math.sqrt(3.0 * (1.0 - self.poisson**2))
+        return float(laws.buckle1_pressure_over_landau(self.poisson))
 
     def linear_dv_over_v(self, pressure_over_landau: float) -> float:
         """Pre-buckling law DeltaV/V = 3 (1 - nu)/2 (R/d) DeltaP/Y3D = 3(1-nu)/2 (d/R) DeltaP/DeltaP_Landau."""

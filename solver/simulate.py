@@ -17,10 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from ..laws import FVK_BUCKLE2_MIN, buckle2_volume, folds_deflated
+from ._version import __version__
 from ._io import atomic_write, json_default
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .deflate import DeflationSettings, EquilibriumRecord, deflate, transitions
+from .deflate import DeflationSettings, deflate, transitions
+from .records import EquilibriumRecord
 from .interrupt import deferred_stop
 from .linalg import backend_name
 from .material import Material
@@ -135,8 +137,9 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
             wall_seconds=wall, seed=seed, thin_shell_valid=material.thin_shell_valid,
             theory=dict(buckle1_dv_over_v=material.buckle1_dv_theory,
                         buckle1_pressure_over_landau=material.buckle1_pressure_theory,
-                        buckle2_dv_over_v=(8470 * fvk**-1.085 if fvk >= 4170 else None),
-                        folds_deflated=0.940 * material.d_over_r**-0.5),
+                        buckle2_dv_over_v=(float(buckle2_volume(material.d_over_r, poisson))
+                                           if fvk >= FVK_BUCKLE2_MIN else None),
+                        folds_deflated=float(folds_deflated(material.d_over_r))),
             solver_version=__version__, versions=versions(), linear_solver=backend_name(settings.newton.backend),
             settings=dict(asdict(settings), mesh="icosphere (trimesh)", bending=bending,
                           energy="CST Green-strain stretching + " + BENDING_FORMS[bending]),

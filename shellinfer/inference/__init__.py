@@ -16,6 +16,7 @@ from .observation import DEFAULT_DV_SD, STATES, Observation
 from .posterior import Diagnostics, Posterior, infer, load_chain, write_json
 from .priors import EffectivePriors, Priors
 from .sampler import ChainRun, Problem, SamplerSettings, run_chain
+from .batch import BatchModel, BatchPosterior, BatchProblem, CapsuleFit, infer_batch, simulate_batch
 
 __all__ = [
     "ChainRun",
@@ -35,4 +36,10 @@ __all__ = [
     "log_count_probability",
     "run_chain",
     "write_json",
+    "BatchModel",
+    "BatchPosterior",
+    "BatchProblem",
+    "CapsuleFit",
+    "infer_batch",
+    "simulate_batch",
 ]

@@ -13,38 +13,15 @@ import pandas as pd
 from ..fileio import atomic_write_bytes
 from .. import __version__
 from ..errors import InputError
+from ..conventions import LABELS, QUANTILES, UNITS  # noqa: F401 (their home; re-exported)
+from ..laws import fvk_from
 from .likelihood import draw_polygonal_counts
 from .sampler import ChainRun, Problem, SamplerSettings, run_chain
 
 log = logging.getLogger(__name__)
 
-QUANTILES = {"q05": 0.05, "q16": 0.16, "median": 0.5, "q84": 0.84, "q95": 0.95}
-
 #: KL(posterior || prior) in nats below which a parameter counts as not identified by the data.
 IDENTIFIED_KL = 0.1
-
-UNITS = {
-    "d_over_r": "1",
-    "poisson": "1",
-    "young_pa": "Pa",
-    "thickness_um": "um",
-    "fvk": "1",
-    "dv_over_v": "1",
-    "stretch_modulus_n_per_m": "N/m",
-    "bending_modulus_j": "J",
-}
-
-LABELS = {
-    "d_over_r": "d/R",
-    "poisson": "nu",
-    "young_pa": "Y3D",
-    "thickness_um": "thickness d",
-    "fvk": "gamma (FvK)",
-    "dv_over_v": "DeltaV/V (true)",
-    "stretch_modulus_n_per_m": "Y2D = Y3D d",
-    "bending_modulus_j": "kappa",
-}
-
 
 def kl_from_samples(post: np.ndarray, prior: np.ndarray, bins: int = 20) -> float:
     """KL(posterior || prior) in nats from two samples, histograms on the prior's range.
@@ -260,7 +237,7 @@ def assemble(problem: Problem, run: ChainRun, prior_theta: np.ndarray, rng, seed
 
     def named(t):
         out = {"d_over_r": 10.0 ** t[:, 0], "poisson": t[:, 1], "dv_over_v": t[:, 2]}
-        out["fvk"] = 12.0 * (1.0 - out["poisson"] ** 2) / out["d_over_r"] ** 2
+        out["fvk"] = fvk_from(out["d_over_r"], out["poisson"])
         if t.shape[1] == 4:
             out["young_pa"] = 10.0 ** t[:, 3]
         return out

@@ -18,9 +18,9 @@ from datetime import datetime, timezone
 import numpy as np
 
 from .. import __version__
-from ..conventions import FOLDS_MIN
+from ..conventions import FOLDS_MIN, QUANTILES, UNITS
+from ..laws import FOLDS_WINDOW
 from ..fileio import atomic_write_bytes
-from ..inference.posterior import QUANTILES, UNITS
 from .figures import AXIS_LABELS, corner_figure, figure_png_base64, folds_predictive_figure, poisson_figure, trace_figure
 from .numbers import estimate, format_number, format_with_sd, quantile_texts, times_ten
 from .predictive import PREDICTIVE_LEVEL, folds_check
@@ -31,7 +31,7 @@ CITATION = (
 )
 EMCEE_CITATION = "Foreman-Mackey D. et al., emcee: the MCMC hammer, PASP 125, 306 (2013)"
 
-#: Human names of the posterior quantities (keys as in shellinfer.inference.posterior.UNITS).
+#: Human names of the posterior quantities (keys as in shellinfer.conventions.UNITS).
 QUANTITY_LABELS = {
     "thickness_um": "shell thickness d",
     "d_over_r": "relative thickness d/R",
@@ -294,7 +294,7 @@ def _forward_phrase(post) -> str:
     if f.name != "laws":
         return (f"The forward model ('{f.name}', version {f.version}) interpolates lookup tables computed with "
                 f"shellinfer's own 3D solver; the paper, {CITATION}, is the reference for its laws.")
-    lo, hi = getattr(f, "folds_range", (0.53, 0.76))
+    lo, hi = getattr(f, "folds_range", FOLDS_WINDOW)
     text = (f"The forward model ('{f.name}', version {f.version}) uses the published laws of {CITATION}: the two "
             f"buckling volumes and the fold count W = 0.94 (d/R)^(\u22121/2), which the paper fitted for "
             f"{lo:g} \u2264 \u0394V/V \u2264 {hi:g}")

@@ -21,6 +21,7 @@ import pandas as pd
 
 from .. import __version__
 from ..errors import TableError
+from ..laws import FOLDS_WINDOW, folds_deflated_stats
 from .grid import d_over_r_from_fvk, edge_over_sqrt_dr
 from .schema import GRID_COLUMNS, RUNS_COLUMNS, STATES, TRAJECTORY_COLUMNS, columns_manifest
 from .store import atomic_write_bytes, jsonable, parquet_bytes, sha256_bytes
@@ -28,11 +29,9 @@ from .store import atomic_write_bytes, jsonable, parquet_bytes, sha256_bytes
 log = logging.getLogger(__name__)
 
 TABLE_FORMAT = 1
-#: W_deflated averaging range (paper, section "number of wrinkles").
-FOLDS_DEFLATED_RANGE = (0.53, 0.76)
 #: Half-width in DeltaV/V of the window over which W is pooled at each grid node: W scatters by
 #: +-1 from one equilibrium to the next (paper), so a single equilibrium is not a usable estimate.
-FOLDS_WINDOW = 0.05
+FOLDS_POOL_HALF_WIDTH = 0.05
 DV_STEP = 0.01
 TEST_DOUBLE_PREFIX = "test-double"
 
@@ -95,7 +94,7 @@ def run_row(stored) -> dict:
     summary = record["summary"]
     cut = _first_folded_dv(traj)
     conv = _resolved(traj, cut)
-    lo, hi = FOLDS_DEFLATED_RANGE
+    lo, hi = FOLDS_WINDOW
     window = conv[(conv["state"] == "polygonal") & conv["dv_over_v"].between(lo, hi)]["folds"].to_numpy(float)
     states = conv["state"].to_numpy()
     poly = np.flatnonzero(states == "polygonal")
@@ -120,8 +119,8 @@ def run_row(stored) -> dict:
         "buckle1_pressure_over_landau": _none_float(summary.get("buckle1_pressure_over_landau")),
         "buckle2_dv_over_v": _none_float(summary.get("buckle2_dv_over_v")),
         "axisymmetric_before_polygonal": axi_first,
-        "folds_deflated": float(window.mean()) if len(window) else np.nan,
-        "folds_deflated_sd": float(window.std(ddof=1)) if len(window) > 1 else np.nan,
+        "folds_deflated": folds_deflated_stats(window)[0],
+        "folds_deflated_sd": folds_deflated_stats(window)[1],
         "folds_deflated_n": int(len(window)),
         "pressure_min_over_landau": _resolved_pressure_min(traj, _none_float(summary.get("pressure_min_over_landau")), cut,
                                                            spec.dv_max),
@@ -159,7 +158,7 @@ def _resample_run(rows: pd.DataFrame, nodes: np.ndarray):
     return covered, pressure, state, rim
 
 
-def grid_frame(stored_runs, dv_nodes: np.ndarray, fvk_axis, poisson_axis, folds_window=FOLDS_WINDOW):
+def grid_frame(stored_runs, dv_nodes: np.ndarray, fvk_axis, poisson_axis, folds_window=FOLDS_POOL_HALF_WIDTH):
     """Observables on the full (fvk, poisson, DeltaV/V) rectangle; nodes without runs are uncovered."""
     groups: dict = {}
     for stored in stored_runs:
@@ -209,7 +208,7 @@ def grid_frame(stored_runs, dv_nodes: np.ndarray, fvk_axis, poisson_axis, folds_
     return out
 
 
-def assemble(store, specs, out_dir, *, name="sweep", dv_step=DV_STEP, folds_window=FOLDS_WINDOW,
+def assemble(store, specs, out_dir, *, name="sweep", dv_step=DV_STEP, folds_window=FOLDS_POOL_HALF_WIDTH,
              allow_test_double=False):
     """Write the table of the verified runs of ``specs`` in ``store`` into ``out_dir``; return the manifest path.
 
@@ -283,7 +282,7 @@ def assemble(store, specs, out_dir, *, name="sweep", dv_step=DV_STEP, folds_wind
             "dv_over_v": {"start": 0.0, "step": dv_step, "n": int(len(dv_nodes))},
             "seeds_per_point": {"min": int(seeds.min()), "max": int(seeds.max())},
             "folds_window": folds_window,
-            "folds_deflated_range": list(FOLDS_DEFLATED_RANGE),
+            "folds_deflated_range": list(FOLDS_WINDOW),
             "interpolation": "multilinear in (log fvk, poisson, dv_over_v)",
         },
         "coverage": {

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..laws import FVK_BUCKLE2_MIN, d_over_r_from, fvk_from
+
 from ..errors import InputError
 
 #: Largest admissible mesh edge, in units of sqrt(d R).
@@ -28,23 +30,18 @@ ICOSPHERE_VERTICES = tuple(10 * 4**k + 2 for k in range(1, 8))
 MIN_TABLE_VERTICES = 10242
 #: The paper's threshold below which no second buckling happens (gamma_c,buck2 = 4170): W does not
 #: scatter there, so one seed is enough.
-FVK_NO_BUCKLE2 = 4170.0
+FVK_NO_BUCKLE2 = FVK_BUCKLE2_MIN
 DEFAULT_POISSON = (-0.8, -0.5, 0.0, 0.3, 0.5)
 
 
-def d_over_r_from_fvk(fvk, poisson):
-    """d/R = sqrt(12 (1 - nu^2) / gamma) (Quilliet 2012, eq. (5))."""
-    fvk = np.asarray(fvk, dtype=float)
-    poisson = np.asarray(poisson, dtype=float)
-    return np.sqrt(12.0 * (1.0 - poisson**2) / fvk)
+#: d/R = sqrt(12 (1 - nu^2) / gamma) (Quilliet 2012, eq. (5)); the tables' name for shellinfer.laws'.
+d_over_r_from_fvk = d_over_r_from
 
 
 def fvk_from_d_over_r(d_over_r, poisson):
-    """gamma = 12 (1 - nu^2) / (d/R)^2 (Quilliet 2012, sec. 2 and eq. (5))."""
-    d_over_r = np.asarray(d_over_r, dtype=float)
-    poisson = np.asarray(poisson, dtype=float)
+    """gamma = 12 (1 - nu^2) / (d/R)^2 (shellinfer.laws.fvk_from), inf/NaN without warnings at d/R = 0."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        return 12.0 * (1.0 - poisson**2) / d_over_r**2
+        return fvk_from(d_over_r, poisson)
 
 
 def mesh_edge_over_r(vertices: int) -> float:

@@ -24,14 +24,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .assemble import FOLDS_DEFLATED_RANGE
+from ..laws import FOLDS_EXPONENT, FOLDS_PREFACTOR, FOLDS_WINDOW, buckle1_volume, folds_deflated
 from .grid import FVK_NO_BUCKLE2
 from .store import atomic_write_bytes, jsonable
 
 log = logging.getLogger(__name__)
 
 PAPER = {
-    "folds_prefactor": 0.940, "folds_exponent": -0.5,
+    "folds_prefactor": FOLDS_PREFACTOR, "folds_exponent": FOLDS_EXPONENT,
     "buckle1_ratio": 1.0,
     "buckle2_prefactor": 8470.0, "buckle2_exponent": -1.085, "buckle2_fvk_min": FVK_NO_BUCKLE2,
     "pressure_min_prefactor": 0.75, "pressure_min_exponent": 2.5, "pressure_min_nu_exponent": 0.773,
@@ -40,14 +40,13 @@ PAPER = {
 #: Acceptance of the shipped table (issue 4).
 CHECKS = {
     "folds_exponent": (-0.65, -0.35),
-    "folds_prefactor_fixed_exponent": (0.94 * 0.75, 0.94 * 1.25),
+    "folds_prefactor_fixed_exponent": (FOLDS_PREFACTOR * 0.75, FOLDS_PREFACTOR * 1.25),
     "buckle1_ratio_median": (0.8, 1.2),
 }
 
 
-def buckle1_theory(d_over_r, poisson):
-    """(DeltaV/V)_buck1 = sqrt(3 (1 - nu)/(1 + nu)) d/R."""
-    return np.sqrt(3.0 * (1.0 - poisson) / (1.0 + poisson)) * d_over_r
+#: (DeltaV/V)_buck1 = sqrt(3 (1 - nu)/(1 + nu)) d/R (shellinfer.laws.buckle1_volume).
+buckle1_theory = buckle1_volume
 
 
 def hutchinson_over_landau(poisson):
@@ -84,7 +83,7 @@ def fit_laws(runs: pd.DataFrame) -> dict:
     # How far the mesh resolved the W window of the runs fitted (assemble: a run is used up to its
     # first state with folded faces, recorded from solver 0.7.2): fold-free through 0.76, cut
     # inside the window, or not recorded (older solvers; used whole).
-    lo, hi = FOLDS_DEFLATED_RANGE
+    lo, hi = FOLDS_WINDOW
     cut = (runs["folded_from_dv_over_v"].to_numpy(float) if "folded_from_dv_over_v" in runs.columns
            else np.full(len(runs), np.nan))
     has_w = np.isfinite(w)
@@ -173,7 +172,7 @@ def draw_figures(runs: pd.DataFrame, out_dir: Path, fits: dict) -> dict:
 
     fig, ax = plt.subplots(figsize=(5, 4))
     _by_nu(ax, runs, lambda g: g["d_over_r"], lambda g: g["folds_deflated"])
-    ax.plot(dgrid, 0.940 * dgrid**-0.5, "k-", label="paper: 0.940 (d/R)^-1/2")
+    ax.plot(dgrid, folds_deflated(dgrid), "k-", label=f"paper: {FOLDS_PREFACTOR:.3f} (d/R)^-1/2")
     if fits.get("folds_prefactor"):
         ax.plot(dgrid, fits["folds_prefactor"] * dgrid ** fits["folds_exponent"], "r--",
                 label=f"fit: {fits['folds_prefactor']:.3g} (d/R)^{fits['folds_exponent']:.3f}")

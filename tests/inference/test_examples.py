@@ -4,7 +4,6 @@ import importlib.util
 import os
 
 import numpy as np
-import pytest
 
 EXAMPLES = os.path.join(os.path.dirname(__file__), "..", "..", "examples")
 
@@ -37,7 +36,6 @@ def test_compare_nu_priors():
 
 
 def test_make_sample_micrograph(tmp_path):
-    pytest.importorskip("shellinfer.image.synthetic")
     mod = load("make_sample_micrograph")
     path, truth = mod.render(str(tmp_path / "cap.png"))
     assert os.path.getsize(path) < 300_000
@@ -48,11 +46,17 @@ def test_make_sample_micrograph(tmp_path):
 
 
 def test_analyse_micrograph(tmp_path):
-    import shellinfer.image as image_pkg
-
-    if not hasattr(image_pkg, "measure_image"):
-        pytest.skip("shellinfer.image.measure_image not available yet")
     doc = load("analyse_micrograph").main(str(tmp_path / "out"), extra_args=("--walkers", "16", "--max-steps", "2000"))
     m = doc["measurement"]
     assert m["state"] == "polygonal" and abs(m["folds"] - 9) <= 1
     assert doc["parameters"]["thickness_um"]["identified"]
+
+
+def test_batch_thickness():
+    from shellinfer.inference import SamplerSettings
+
+    batch = load("batch_thickness").main(SamplerSettings(nwalkers=16, max_steps=1500, min_steps=1000))
+    d = batch.parameter_json("thickness_um")
+    assert 0.25 < d["median"] < 0.5 and batch.consistent
+    own = batch.capsule_table()
+    assert (d["q95"] - d["q05"]) < (own["d_q95_um"] - own["d_q05_um"]).min()  # together narrower than any one

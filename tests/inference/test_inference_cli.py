@@ -143,3 +143,63 @@ def test_analyse_real_image_module(tmp_path):
     assert rc == 0
     doc = json.loads((out / "summary.json").read_text())
     assert "measurement" in doc and doc["parameters"]["d_over_r"]["identified"]
+
+
+def test_analyse_batch_folder_isolates_bad_files_and_inverts_jointly(tmp_path, monkeypatch, capsys):
+    """A folder of micrographs: one folder per capsule, capsules.csv with every input, an unreadable
+    file marked there (exit 2), and the joint inference of the capsules that were inverted."""
+    import csv
+
+    import shellinfer.image as image_pkg
+    from shellinfer.errors import UnreadableImageError
+
+    radii = {"small.png": 40.0, "large.png": 120.0}  # px at 0.5 um/px: R = 20 and 60 um
+
+    def measure_image(path, pixel_size_um=None):
+        name = os.path.basename(path)
+        if name not in radii:
+            raise UnreadableImageError(f"{path}: not a PNG, TIFF or JPEG image")
+        folds = 7 if name == "small.png" else 12  # W = 0.94 (d/R)^-1/2 with d = 0.4 um: more folds on the larger one
+        return [dataclasses.replace(_Measured(), folds=folds, capsule_radius_px=radii[name])]
+
+    monkeypatch.setattr(image_pkg, "measure_image", measure_image, raising=False)
+    monkeypatch.setattr(image_pkg, "write_overlay", lambda image, ms, out_png, **kw: _png(out_png), raising=False)
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for name in radii:
+        _png(folder / name)
+    (folder / "broken.png").write_bytes(b"junk")
+    (folder / "notes.txt").write_text("not an image: not taken")
+    out = tmp_path / "batch"
+    rc = main(["analyse", str(folder), "--pixel-size-um", "0.5", "--out", str(out)] + FAST)
+    captured = capsys.readouterr()
+    assert rc == 2 and "broken.png" in captured.err
+    rows = list(csv.DictReader((out / "capsules.csv").open()))
+    assert [(r["file"], r["status"]) for r in rows] == [("broken.png", "error"), ("large.png", "ok"), ("small.png", "ok")]
+    for name in ("large", "small"):
+        assert (out / name / "summary.json").exists() and (out / name / "report.html").exists()
+    doc = json.loads((out / "batch" / "summary.json").read_text())
+    assert doc["n_capsules"] == 2 and doc["parameters"]["thickness_um"]["identified"]
+    own = [float(r["thickness_um_q95"]) - float(r["thickness_um_q05"]) for r in rows[1:]]
+    joint = doc["parameters"]["thickness_um"]["q95"] - doc["parameters"]["thickness_um"]["q05"]
+    assert joint < min(own)  # two capsules pin d down better than either alone
+    html = (out / "batch" / "report.html").read_text()
+    assert html.index("id='results'") < html.index("<h2>Capsules</h2>") and "broken.png" in html
+    assert "joint d = " in captured.out
+
+
+def test_analyse_image_with_two_capsules_gives_one_folder_each(tmp_path, monkeypatch):
+    import shellinfer.image as image_pkg
+
+    two = [_Measured(), dataclasses.replace(_Measured(), folds=10, capsule_radius_px=60.0)]
+    monkeypatch.setattr(image_pkg, "measure_image", lambda path, pixel_size_um=None: two, raising=False)
+    monkeypatch.setattr(image_pkg, "write_overlay", lambda image, ms, out_png, **kw: _png(out_png), raising=False)
+    img = _png(tmp_path / "pair.png")
+    out = tmp_path / "pair"
+    rc = main(["analyse", str(img), "--pixel-size-um", "0.5", "--no-joint", "--no-report", "--out", str(out)] + FAST)
+    assert rc == 0
+    assert (out / "pair_c0" / "summary.json").exists() and (out / "pair_c1" / "summary.json").exists()
+    assert not (out / "batch").exists()
+    # --capsule K still picks one capsule of one image, written into DIR itself
+    rc = main(["analyse", str(img), "--pixel-size-um", "0.5", "--capsule", "1", "--no-report", "--out", str(tmp_path / "one")] + FAST)
+    assert rc == 0 and json.loads((tmp_path / "one" / "summary.json").read_text())["observation"]["folds"] == 10

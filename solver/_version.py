@@ -1,0 +1,3 @@
+"""The forward solver's version: recorded in every run's summary, checkpoint and table provenance."""
+
+__version__ = "0.7.2"

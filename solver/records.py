@@ -1,0 +1,48 @@
+"""One equilibrium of a deflation, as recorded (the trajectory's row; saved in checkpoints).
+
+Its own module so that the deflation loop (deflate.py) and the checkpoint format (checkpoint.py)
+both use it without importing each other.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class EquilibriumRecord:
+    """One row of the trajectory (reduced units: R = kappa = 1)."""
+
+    step: int
+    dv_over_v: float
+    pressure_over_landau: float
+    pressure: float
+    energy_stretch: float
+    energy_bend: float
+    energy_surface: float
+    energy_koiter: float
+    energy_total: float
+    state: str
+    folds: int
+    folds_candidate: int
+    fold_snr: float
+    rim_convexity: float
+    n_dimples: int
+    rim_radius_over_r: float
+    rim_angle_rad: float
+    depth_over_r: float
+    stable: object
+    newton_iterations: int
+    escapes: int
+    residual: float
+    hold_force: float
+    pin_reaction: float
+    converged: bool
+    wall_seconds: float
+    event: str = ""                # protocol action here: "W4 -> W6 (dE -2.31)" (fold probe), "hold released ..."
+    # Mesh resolution (solver 0.7.2; NaN / -1 in records of earlier versions): the largest dihedral
+    # angle between adjacent faces, and the edges whose faces are folded past 90 deg onto each other
+    # (unresolved by the mesh: the midedge bending energy saturates there, mesh.hinge_angles). The
+    # rest sphere: 1.4 deg at 10,242 vertices.
+    hinge_angle_max_deg: float = float("nan")
+    folded_edges: int = -1
