@@ -29,7 +29,7 @@ def main():
     ap.add_argument("--out", help="keep the run's trajectory, summary and meshes here (default: a temporary directory)")
     args = ap.parse_args()
     from shellinfer.solver import simulate
-    from shellinfer.solver.energy.bending import HAVE_NUMBA
+    import numba
     from shellinfer.solver.linalg import backend_name
 
     # Compile the numba kernels outside the timed region (cached on disk afterwards).
@@ -44,7 +44,7 @@ def main():
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out = {
         "machine": f"{platform.machine()} {platform.processor() or ''} cores={__import__('os').cpu_count()}",
-        "linear_solver": backend_name(), "numba": HAVE_NUMBA,
+        "linear_solver": backend_name(), "numba": numba.__version__,
         "bending": args.bending, "vertices": s["vertices"], "fvk": args.fvk, "poisson": args.poisson,
         "dv_reached": s["dv_reached"], "stop_reason": s["stop_reason"],
         "equilibria": s["steps"], "wall_s": round(wall, 1), "s_per_equilibrium": round(wall / max(1, s["steps"]), 2),

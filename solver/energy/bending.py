@@ -24,14 +24,10 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 
+import numba
 import numpy as np
 
-try:  # compiled per-element kernels (~20x faster than the vectorised numpy fallback)
-    import numba
-
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - numba missing
-    HAVE_NUMBA = False
+from ._hinge_kernels import SIN, TAN, hinge_kernel, hinge_kernel_grad
 
 #: Hinge scalar of a (face, edge) pair: "sin", s = h sin(theta/2) (the default, module docstring),
 #: or "tan", s = h tan(theta/2) (solver 0.7.2, bending form "koiter-tan"): equal to first order in
@@ -40,21 +36,11 @@ except ImportError:  # pragma: no cover - numba missing
 HINGES = ("sin", "tan")
 
 
-def _kernels(hinge):
-    """(compiled full kernel, compiled gradient kernel) or the numpy fallback's function."""
+def _form(hinge):
+    """The kernels' code (_hinge_kernels.SIN or TAN) of a hinge name."""
     if hinge not in HINGES:
         raise ValueError(f"hinge must be one of {HINGES}, got {hinge!r}")
-    if HAVE_NUMBA:
-        if hinge == "tan":
-            from ._midedge_tan_numba import _kernel, _kernel_grad
-        else:
-            from ._midedge_numba import _kernel, _kernel_grad
-        return _kernel, _kernel_grad
-    if hinge == "tan":  # pragma: no cover - numba missing
-        from ._midedge_tan_generated import midedge_s_derivatives
-    else:  # pragma: no cover
-        from ._midedge_generated import midedge_s_derivatives
-    return midedge_s_derivatives, None
+    return TAN if hinge == "tan" else SIN
 
 
 _B = 2.0 * np.array([[1.0, 1.0, 0.0], [1.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
@@ -115,76 +101,70 @@ def _in_chunks(fn, n, *arrays, strides=None):
 
 def midedge_s_derivatives(X, hinge="sin"):
     """X: (n, 12) = [x, p, q, y]. Returns s (n,), grad (n, 12), hess (n, 12, 12)."""
-    kernel, _ = _kernels(hinge)
-    if not HAVE_NUMBA:  # pragma: no cover
-        return kernel(X)
+    form = _form(hinge)
     X = np.ascontiguousarray(X, dtype=np.float64)
     n = X.shape[0]
     s, g, h = np.empty(n), np.empty((n, 12)), np.empty((n, 12, 12))
-    _in_chunks(kernel, n, X, s, g, h)
+    _in_chunks(lambda X_, s_, g_, h_: hinge_kernel(X_, form, s_, g_, h_), n, X, s, g, h)
     return s, g, h
 
 
 def midedge_s_gradient(X, hinge="sin"):
     """X: (n, 12). Returns s (n,), grad (n, 12) (the Hessian-free kernel)."""
-    kernel, kernel_grad = _kernels(hinge)
-    if not HAVE_NUMBA:  # pragma: no cover
-        s, g, _ = kernel(X)
-        return s, g
+    form = _form(hinge)
     X = np.ascontiguousarray(X, dtype=np.float64)
     n = X.shape[0]
     s, g = np.empty(n), np.empty((n, 12))
-    _in_chunks(kernel_grad, n, X, s, g)
+    _in_chunks(lambda X_, s_, g_: hinge_kernel_grad(X_, form, s_, g_), n, X, s, g)
     return s, g
 
 
-if HAVE_NUMBA:
-
-    @numba.njit(cache=True, nogil=True)
-    def _assemble_faces_into(K, sigma, gs, hs, dofmap, g, H):
-        """H_f = G^T K G + sum_i sigma_i h_i (per face, 18 x 18); gradient G^T sigma."""
-        F = K.shape[0]
-        G = np.zeros((3, 18))
-        KG = np.zeros((3, 18))
-        for f in range(F):
-            G[:, :] = 0.0
-            for i in range(3):
-                for a in range(12):
-                    G[i, dofmap[i, a]] = gs[3 * f + i, a]
-            for i in range(3):
-                for a in range(18):
-                    acc = 0.0
-                    for j in range(3):
-                        acc += K[f, i, j] * G[j, a]
-                    KG[i, a] = acc
+@numba.njit(cache=True, nogil=True)
+def _assemble_faces_into(K, sigma, gs, hs, dofmap, g, H):
+    """H_f = G^T K G + sum_i sigma_i h_i (per face, 18 x 18); gradient G^T sigma."""
+    F = K.shape[0]
+    G = np.zeros((3, 18))
+    KG = np.zeros((3, 18))
+    for f in range(F):
+        G[:, :] = 0.0
+        for i in range(3):
+            for a in range(12):
+                G[i, dofmap[i, a]] = gs[3 * f + i, a]
+        for i in range(3):
             for a in range(18):
                 acc = 0.0
-                for i in range(3):
-                    acc += sigma[f, i] * G[i, a]
-                g[f, a] = acc
-                for b in range(a, 18):
-                    acc = 0.0
-                    for i in range(3):
-                        acc += G[i, a] * KG[i, b]
-                    H[f, a, b] = acc
+                for j in range(3):
+                    acc += K[f, i, j] * G[j, a]
+                KG[i, a] = acc
+        for a in range(18):
+            acc = 0.0
             for i in range(3):
-                si = sigma[f, i]
-                for a in range(12):
-                    da = dofmap[i, a]
-                    for b in range(12):
-                        db = dofmap[i, b]
-                        if db >= da:
-                            H[f, da, db] += si * hs[3 * f + i, a, b]
-            for a in range(18):
-                for b in range(a + 1, 18):
-                    H[f, b, a] = H[f, a, b]
+                acc += sigma[f, i] * G[i, a]
+            g[f, a] = acc
+            for b in range(a, 18):
+                acc = 0.0
+                for i in range(3):
+                    acc += G[i, a] * KG[i, b]
+                H[f, a, b] = acc
+        for i in range(3):
+            si = sigma[f, i]
+            for a in range(12):
+                da = dofmap[i, a]
+                for b in range(12):
+                    db = dofmap[i, b]
+                    if db >= da:
+                        H[f, da, db] += si * hs[3 * f + i, a, b]
+        for a in range(18):
+            for b in range(a + 1, 18):
+                H[f, b, a] = H[f, a, b]
 
-    def _assemble_faces(K, sigma, gs, hs, dofmap):
-        F = K.shape[0]
-        g, H = np.zeros((F, 18)), np.zeros((F, 18, 18))
-        _in_chunks(lambda K_, s_, gs_, hs_, g_, H_: _assemble_faces_into(K_, s_, gs_, hs_, dofmap, g_, H_),
-                   F, K, sigma, gs, hs, g, H, strides=(1, 1, 3, 3, 1, 1))
-        return g, H
+
+def _assemble_faces(K, sigma, gs, hs, dofmap):
+    F = K.shape[0]
+    g, H = np.zeros((F, 18)), np.zeros((F, 18, 18))
+    _in_chunks(lambda K_, s_, gs_, hs_, g_, H_: _assemble_faces_into(K_, s_, gs_, hs_, dofmap, g_, H_),
+               F, K, sigma, gs, hs, g, H, strides=(1, 1, 3, 3, 1, 1))
+    return g, H
 
 
 def energy_grad_hess(x, stencil, s0, K, *, hessian=True, hinge="sin"):
@@ -195,21 +175,14 @@ def energy_grad_hess(x, stencil, s0, K, *, hessian=True, hinge="sin"):
     ds = s.reshape(F, 3) - s0
     sigma = np.einsum("fab,fb->fa", K, ds)
     E = 0.5 * float(np.einsum("fa,fa->", ds, sigma))
-    if HAVE_NUMBA and hessian:
+    if hessian:
         g, H = _assemble_faces(K, sigma, gs, hs, _DOF)
         return E, g, H
-    G = np.zeros((F, 3, 18))
+    g = np.zeros((F, 18))  # gradient only: G^T sigma, edge i's 12 entries onto its DOFs
     gs = gs.reshape(F, 3, 12)
     for i in range(3):
-        G[:, i, _DOF[i]] = gs[:, i]
-    g = np.einsum("fa,fai->fi", sigma, G)
-    if not hessian:
-        return E, g, None
-    H = np.einsum("fai,fab,fbj->fij", G, K, G)
-    hs = hs.reshape(F, 3, 12, 12) * sigma[:, :, None, None]
-    for i in range(3):
-        H[:, _DOF[i][:, None], _DOF[i][None, :]] += hs[:, i]
-    return E, g, H
+        g[:, _DOF[i]] += sigma[:, i, None] * gs[:, i]
+    return E, g, None
 
 
 def mean_curvature(x, stencil, faces):

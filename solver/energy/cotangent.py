@@ -34,16 +34,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
-try:  # the per-vertex kernels exist only compiled (a numpy version would be ~100x slower)
-    import numba
-
-    from ._cotangent_numba import face_quantities, vertex_psi, vertex_psi_perp
-
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - numba missing
-    HAVE_NUMBA = False
+from ._cotangent_numba import face_quantities, vertex_psi, vertex_psi_perp
 
 
 @dataclass(frozen=True, eq=False)
@@ -160,11 +154,7 @@ def energy(x, faces, n_vertices, c0, gamma_eff, perp=False):
     return float(np.sum(quad / (2.0 * a) - c0 * s + (0.5 * c0 * c0 + gamma_eff) * a))
 
 
-def _njit(f):
-    return numba.njit(cache=True, nogil=True)(f) if HAVE_NUMBA else f
-
-
-@_njit
+@numba.njit(cache=True, nogil=True)
 def _assemble(x, faces, star, size, star_faces, roles, local, star_pos, c0, beta, perp, want_hess, grad, data):
     N = star.shape[0]
     M = star_faces.shape[1]
@@ -262,11 +252,8 @@ def _assemble(x, faces, star, size, star_faces, roles, local, star_pos, c0, beta
     return E
 
 
-
 def energy_grad_hess(x, faces, pattern: StarPattern, c0, gamma_eff, *, perp=False, hessian=True):
     """(E_b, gradient (3N,), Hessian data over pattern (nnz,) or None)."""
-    if not HAVE_NUMBA:
-        raise RuntimeError("the cotangent bending form needs numba (pip install numba)")
     n = len(x)
     grad = np.zeros(3 * n)
     data = np.zeros(len(pattern.indices)) if hessian else np.zeros(1)

@@ -12,6 +12,7 @@ second term is the membrane stress stiffness that drives buckling.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 # Constant second derivatives of (a11, a22, a12) w.r.t. the 9 face coordinates.
@@ -54,74 +55,70 @@ def energy(x, faces, alpha0, C):
     return 0.5 * float(np.einsum("fa,fab,fb->", d, C, d))
 
 
-try:  # compiled per-face kernel (measured 54 ms -> ~6 ms at 10,242 vertices)
-    import numba
-
-    @numba.njit(cache=True, nogil=True)
-    def _kernel(x, faces, alpha0, C, HA):
-        F = faces.shape[0]
-        g = np.zeros((F, 9))
-        H = np.zeros((F, 9, 9))
-        J = np.zeros((3, 9))
-        d = np.zeros(3)
-        sig = np.zeros(3)
-        CJ = np.zeros((3, 9))
-        E = 0.0
-        for f in range(F):
-            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-            a11 = a22 = a12 = 0.0
-            for c in range(3):
-                e1 = x[i1, c] - x[i0, c]
-                e2 = x[i2, c] - x[i0, c]
-                a11 += e1 * e1
-                a22 += e2 * e2
-                a12 += e1 * e2
-                J[0, c] = -2.0 * e1
-                J[0, 3 + c] = 2.0 * e1
-                J[0, 6 + c] = 0.0
-                J[1, c] = -2.0 * e2
-                J[1, 3 + c] = 0.0
-                J[1, 6 + c] = 2.0 * e2
-                J[2, c] = -(e1 + e2)
-                J[2, 3 + c] = e2
-                J[2, 6 + c] = e1
-            d[0] = a11 - alpha0[f, 0]
-            d[1] = a22 - alpha0[f, 1]
-            d[2] = a12 - alpha0[f, 2]
+# Compiled per-face kernel with the Hessian (measured 54 ms -> ~6 ms at 10,242 vertices); the
+# gradient-only evaluation stays vectorised numpy (energy_grad_hess with hessian=False).
+@numba.njit(cache=True, nogil=True)
+def _kernel(x, faces, alpha0, C, HA):
+    F = faces.shape[0]
+    g = np.zeros((F, 9))
+    H = np.zeros((F, 9, 9))
+    J = np.zeros((3, 9))
+    d = np.zeros(3)
+    sig = np.zeros(3)
+    CJ = np.zeros((3, 9))
+    E = 0.0
+    for f in range(F):
+        i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+        a11 = a22 = a12 = 0.0
+        for c in range(3):
+            e1 = x[i1, c] - x[i0, c]
+            e2 = x[i2, c] - x[i0, c]
+            a11 += e1 * e1
+            a22 += e2 * e2
+            a12 += e1 * e2
+            J[0, c] = -2.0 * e1
+            J[0, 3 + c] = 2.0 * e1
+            J[0, 6 + c] = 0.0
+            J[1, c] = -2.0 * e2
+            J[1, 3 + c] = 0.0
+            J[1, 6 + c] = 2.0 * e2
+            J[2, c] = -(e1 + e2)
+            J[2, 3 + c] = e2
+            J[2, 6 + c] = e1
+        d[0] = a11 - alpha0[f, 0]
+        d[1] = a22 - alpha0[f, 1]
+        d[2] = a12 - alpha0[f, 2]
+        for a in range(3):
+            acc = 0.0
+            for b in range(3):
+                acc += C[f, a, b] * d[b]
+            sig[a] = acc
+            E += 0.5 * d[a] * acc
+        for i in range(9):
+            acc = 0.0
             for a in range(3):
+                acc += sig[a] * J[a, i]
+            g[f, i] = acc
+        for a in range(3):
+            for i in range(9):
                 acc = 0.0
                 for b in range(3):
-                    acc += C[f, a, b] * d[b]
-                sig[a] = acc
-                E += 0.5 * d[a] * acc
-            for i in range(9):
+                    acc += C[f, a, b] * J[b, i]
+                CJ[a, i] = acc
+        for i in range(9):
+            for j in range(i, 9):
                 acc = 0.0
                 for a in range(3):
-                    acc += sig[a] * J[a, i]
-                g[f, i] = acc
-            for a in range(3):
-                for i in range(9):
-                    acc = 0.0
-                    for b in range(3):
-                        acc += C[f, a, b] * J[b, i]
-                    CJ[a, i] = acc
-            for i in range(9):
-                for j in range(i, 9):
-                    acc = 0.0
-                    for a in range(3):
-                        acc += J[a, i] * CJ[a, j] + sig[a] * HA[a, i, j]
-                    H[f, i, j] = acc
-                    H[f, j, i] = acc
-        return E, g, H
+                    acc += J[a, i] * CJ[a, j] + sig[a] * HA[a, i, j]
+                H[f, i, j] = acc
+                H[f, j, i] = acc
+    return E, g, H
 
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover - numba missing
-    HAVE_NUMBA = False
 
 
 def energy_grad_hess(x, faces, alpha0, C, *, hessian=True):
     """(E, local gradient (F, 9), local Hessian (F, 9, 9) or None)."""
-    if HAVE_NUMBA and hessian:
+    if hessian:
         return _kernel(np.ascontiguousarray(x, dtype=np.float64), faces, alpha0, C, _HA)
     alpha, J = metric(x, faces)
     d = alpha - alpha0

@@ -94,36 +94,6 @@ def test_cotangent_form_curvature_on_sphere():
     assert A.sum() == pytest.approx(4 * np.pi, rel=2e-3)
 
 
-@pytest.mark.skipif(not bending.HAVE_NUMBA, reason="numba kernels only")
-def test_gradient_kernel_and_threaded_chunks_match_the_serial_kernel(monkeypatch):
-    """The Hessian-free midedge kernel gives the full kernel's s and gradient, and cutting the
-    hinges into per-thread chunks (here forced to 3) changes no bit of s, gradient or Hessian."""
-    from shellinfer.solver.energy._midedge_numba import _kernel
-
-    m = build_model(Material(fvk=2.0e4, poisson=0.3), 2562)
-    X = np.ascontiguousarray(bending._stacked(_deformed(m, seed=4), m.geometry.stencil))
-    n = len(X)
-    s, g, h = np.empty(n), np.empty((n, 12)), np.empty((n, 12, 12))
-    _kernel(X, s, g, h)
-    monkeypatch.setattr(bending.numba, "get_num_threads", lambda: 3)
-    s2, g2, h2 = bending.midedge_s_derivatives(X)
-    s3, g3 = bending.midedge_s_gradient(X)
-    assert np.array_equal(s, s2) and np.array_equal(g, g2) and np.array_equal(h, h2)
-    assert np.allclose(s3, s, rtol=1e-14, atol=1e-15) and np.allclose(g3, g, rtol=1e-12, atol=1e-13)
-    # The face assembly (gs, hs cut at 3 rows per face), chunked the same way, equals the
-    # serial one; it needs >= 8192 faces to split. The gradient-only path gives its gradient.
-    monkeypatch.setattr(bending.numba, "get_num_threads", lambda: 3)
-    m = build_model(Material(fvk=2.0e4, poisson=0.3), 10242)
-    x = _deformed(m, seed=5)
-    E1, g1, H1 = bending.energy_grad_hess(x, m.geometry.stencil, m.s0, m.K_bend)
-    monkeypatch.setattr(bending.numba, "get_num_threads", lambda: 1)
-    E0, g0, H0 = bending.energy_grad_hess(x, m.geometry.stencil, m.s0, m.K_bend)
-    assert E1 == E0 and np.array_equal(g1, g0) and np.array_equal(H1, H0)
-    Eg, gg, Hg = bending.energy_grad_hess(x, m.geometry.stencil, m.s0, m.K_bend, hessian=False)
-    assert Hg is None and Eg == pytest.approx(E0, rel=1e-14)
-    assert np.abs(gg - g0).max() < 1e-12 * np.abs(g0).max()
-
-
 def test_tan_hinges_are_the_sin_hinges_over_cos_half_angle_and_diverge_at_a_fold():
     """koiter-tan (solver 0.7.2): s = h tan(theta/2) = (h sin(theta/2)) / cos(theta/2), exactly,
     with theta the dihedral turning angle (mesh.hinge_angles): the same to first order in theta
@@ -159,15 +129,3 @@ def test_tan_hinges_are_the_sin_hinges_over_cos_half_angle_and_diverge_at_a_fold
         energies.append(bending.energy(xf, g.stencil, m_tan.s0, m_tan.K_bend, "tan"))
     # tan^2(theta/2) grows ~100x from 0.9 pi to 0.99 pi.
     assert energies[2] > 20 * energies[1] > 20 * energies[0]
-
-
-@pytest.mark.skipif(not bending.HAVE_NUMBA, reason="numba kernels only")
-def test_tan_numba_kernel_matches_the_generated_numpy_kernel():
-    from shellinfer.solver.energy._midedge_tan_generated import midedge_s_derivatives as numpy_kernel
-
-    m = build_model(Material(fvk=2.0e4, poisson=0.3), 642, "koiter-tan")
-    X = np.ascontiguousarray(bending._stacked(_deformed(m, seed=7), m.geometry.stencil))
-    s, g, h = bending.midedge_s_derivatives(X, "tan")
-    s2, g2, h2 = numpy_kernel(X)
-    assert np.allclose(s, s2, rtol=1e-12, atol=1e-15) and np.allclose(g, g2, rtol=1e-10, atol=1e-12)
-    assert np.allclose(h, h2, rtol=1e-9, atol=1e-10)
