@@ -14,7 +14,8 @@ import numpy as np
 from .. import __version__
 from ..fileio import atomic_write_bytes
 from .figures import figure_png_base64
-from .html import _CSS, CITATION, EMCEE_CITATION, MODEL_STATUS, TABLES_FOLDS_STATUS, UNIT_TEXT, _e, _table, _unit_cell, readable_flag
+from .html import (_CSS, CITATION, EMCEE_CITATION, MODEL_STATUS, TABLES_FOLDS_STATUS, UNIT_TEXT, _e, _table, _unit_cell,
+                   missing_and_caveats, readable_flag)
 from .numbers import estimate, format_number, times_ten
 
 #: Joint parameters in the results box, in order, with their labels.
@@ -167,11 +168,7 @@ def render_batch_report(batch, *, title="shellinfer batch", folders=None, failed
         parts.append("<p class='bad'>No joint quantity was identified by these data.</p>")
     parts.append(f"<p><b>Consistency:</b> {_e(batch.verdict)}.</p>")
     missing = [(BATCH_LABELS[k], w) for k, w in batch.reasons.items() if k in BATCH_LABELS]
-    if missing:
-        parts.append("<h3>Not identified</h3><ul>" + "".join(f"<li><b>{_e(q)}</b>: {_e(w)}</li>" for q, w in missing) + "</ul>")
-    notes = batch_caveats(batch)
-    if notes:
-        parts.append("<h3>Caveats</h3><ul>" + "".join(f"<li class='flag'>{_e(c)}</li>" for c in notes) + "</ul>")
+    parts.append(missing_and_caveats(missing, batch_caveats(batch)))
     parts.append("</div>")
     parts.append("<h2>Capsules</h2>")
     parts.append(_table(capsule_rows(batch, folders), CAPSULE_HEADER, left=(0, 1, -1)))

@@ -410,14 +410,19 @@ def _results_box(post, measurement) -> str:
     check = folds_check(post.folds_replicated, obs.folds if obs.uses_folds else None)
     if check is not None:
         parts.append(f"<p>Model check: {_e(check.verdict)} (see below).</p>")
-    missing = not_identified(post)
-    if missing:
-        parts.append("<h3>Not identified</h3><ul>" + "".join(f"<li><b>{_e(q)}</b>: {_e(w)}</li>" for q, w in missing) + "</ul>")
-    notes = caveats(post)
-    if notes:
-        parts.append("<h3>Caveats</h3><ul>" + "".join(f"<li class='flag'>{_e(c)}</li>" for c in notes) + "</ul>")
+    parts.append(missing_and_caveats(not_identified(post), caveats(post)))
     parts.append("</div>")
     return "".join(parts)
+
+
+def missing_and_caveats(missing, notes) -> str:
+    """The results box's two closing lists: (quantity, why) not identified, and the caveats."""
+    out = []
+    if missing:
+        out.append("<h3>Not identified</h3><ul>" + "".join(f"<li><b>{_e(q)}</b>: {_e(w)}</li>" for q, w in missing) + "</ul>")
+    if notes:
+        out.append("<h3>Caveats</h3><ul>" + "".join(f"<li class='flag'>{_e(c)}</li>" for c in notes) + "</ul>")
+    return "".join(out)
 
 
 def _data_section(post, measurement) -> str:
