@@ -4,7 +4,8 @@ A deflation carries little from one equilibrium to the next (deflate.py): the la
 equilibria (the secant predictor's), the step size, the pending fold probes, the seeded
 generator's state, the buckling axis, the dimple hold (its axis and targets), the shift of the
 last regularised solve, the saddle escapes' eigenvector guess, the work counters and the recorded
-trajectory. A checkpoint stores all of it; the tangent predictor's factorisation is rebuilt by one
+trajectory: the loop's state (state.DeflationState). A checkpoint is that value with the run's
+fingerprint beside it, and stores all of it; the tangent predictor's factorisation is rebuilt by one
 factorisation of the same matrix, at the point where the interrupted run had made it
 (``NewtonSolver.refactor``; the equilibrium itself, or the iterate one short Newton step behind it
 when the gradient-first check accepted the equilibrium, newton.py).
@@ -27,7 +28,7 @@ import hashlib
 import io
 import json
 import zipfile
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,7 @@ import numpy as np
 from ._version import __version__
 from ._io import atomic_write, json_default
 from .records import EquilibriumRecord
+from .state import DeflationState
 
 FORMAT = "shellinfer-deflation-checkpoint"
 FORMAT_VERSION = 1
@@ -46,23 +48,18 @@ class CheckpointError(ValueError):
 
 @dataclass(frozen=True)
 class DeflationCheckpoint:
+    """A deflation's state (state.DeflationState) with the fingerprint of the run it belongs to.
+    Its attributes read through to the state's (``c.records``, ``c.dvs``, ``c.hold`` ...), the
+    names a checkpoint had before the state was one value."""
+
     fingerprint: dict              # run_fingerprint(): what must match for a resume
-    records: tuple                 # EquilibriumRecord, in order
-    x_last: np.ndarray             # last equilibrium (n, 3)
-    x_prev: np.ndarray | None      # the one before (secant predictor), None after the first
-    dvs: tuple                     # their dV/V
-    step: float                    # the next step (of V_init)
-    k: int                         # index of the last recorded step
-    pending_probes: tuple          # fold-probe volumes not reached yet
-    rng_state: dict                # numpy Generator bit_generator.state after the last equilibrium
-    buckle_axis: np.ndarray        # the seeded axis of Pogorelov's buckling start
-    hold: tuple | None             # (axis (3,), targets (2,)) of the dimple hold, or None
-    mu_pd: float | None            # last positive-definiteness shift (newton.py)
-    eigvec: np.ndarray | None      # the saddle escapes' eigenvector guess (newton.py)
-    predictor_at: np.ndarray | None  # where the tangent predictor's factorisation was made; None: none
-    counters: dict                 # NewtonSolver.counters()
-    elapsed_seconds: float         # compute time of the run up to this checkpoint
-    resumes: tuple = field(default=())  # earlier resumes: ({"step", "dv_over_v", "elapsed_seconds"}, ...)
+    state: DeflationState
+
+    def __getattr__(self, name):
+        # Only for names the dataclass itself lacks; "state" guards unpickling/copy before init.
+        if name == "state":
+            raise AttributeError(name)
+        return getattr(self.state, name)
 
 
 def run_fingerprint(model, settings) -> dict:
@@ -100,15 +97,24 @@ _ARRAYS = ("x_last", "x_prev", "eigvec", "predictor_at")
 
 
 def save_checkpoint(path, ckpt: DeflationCheckpoint):
-    """Write ``ckpt`` to ``path`` (.npz: the arrays, and the rest as UTF-8 JSON bytes) atomically."""
+    """Write ``ckpt`` to ``path`` (.npz: the arrays, and the rest as UTF-8 JSON bytes) atomically.
+
+    Format v1, as written since solver 0.7 (JSON keys format, format_version, fingerprint,
+    records, dvs, step, k, pending_probes, rng_state, buckle_axis, hold ([axis, targets] or
+    null), mu_pd, counters, elapsed_seconds, resumes; arrays x_last, x_prev, eigvec,
+    predictor_at, each only when present), plus optional keys that older files lack and older
+    readers ignore: continuation (false: dropped, state.with_positions), hold_axis, stop_reason."""
+    st = ckpt.state
     meta = dict(format=FORMAT, format_version=FORMAT_VERSION, fingerprint=ckpt.fingerprint,
-                records=[asdict(r) for r in ckpt.records], dvs=list(ckpt.dvs), step=ckpt.step, k=ckpt.k,
-                pending_probes=list(ckpt.pending_probes), rng_state=ckpt.rng_state,
-                buckle_axis=np.asarray(ckpt.buckle_axis, float).tolist(),
-                hold=None if ckpt.hold is None else [np.asarray(a, float).tolist() for a in ckpt.hold],
-                mu_pd=ckpt.mu_pd, counters=ckpt.counters, elapsed_seconds=ckpt.elapsed_seconds,
-                resumes=list(ckpt.resumes))
-    arrays = {name: np.asarray(getattr(ckpt, name), float) for name in _ARRAYS if getattr(ckpt, name) is not None}
+                records=[asdict(r) for r in st.records], dvs=list(st.dvs), step=st.step, k=st.k,
+                pending_probes=list(st.pending_probes), rng_state=st.rng_state,
+                buckle_axis=np.asarray(st.buckle_axis, float).tolist(),
+                hold=None if st.hold is None else [np.asarray(a, float).tolist() for a in st.hold],
+                mu_pd=st.mu_pd, counters=st.counters, elapsed_seconds=st.elapsed_seconds,
+                resumes=list(st.resumes), continuation=st.continuation is not None,
+                hold_axis=None if st.hold_axis is None else np.asarray(st.hold_axis, float).tolist(),
+                stop_reason=st.stop_reason)
+    arrays = {name: np.asarray(getattr(st, name), float) for name in _ARRAYS if getattr(st, name) is not None}
     text = json.dumps(meta, default=json_default).encode()
     buf = io.BytesIO()
     np.savez(buf, meta=np.frombuffer(text, dtype=np.uint8), **arrays)
@@ -116,7 +122,8 @@ def save_checkpoint(path, ckpt: DeflationCheckpoint):
 
 
 def load_checkpoint(path) -> DeflationCheckpoint:
-    """Read a checkpoint written by ``save_checkpoint``; CheckpointError if it is not one."""
+    """Read a checkpoint written by ``save_checkpoint`` (or by the solver before the state was
+    one value: the same format); CheckpointError if it is not one."""
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -127,16 +134,25 @@ def load_checkpoint(path) -> DeflationCheckpoint:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"{path}: not a deflation checkpoint of format {FORMAT} v{FORMAT_VERSION}")
     try:
-        records = tuple(EquilibriumRecord(**r) for r in meta["records"])
-        hold = meta["hold"]
-        return DeflationCheckpoint(
-            fingerprint=meta["fingerprint"], records=records, x_last=arrays["x_last"], x_prev=arrays.get("x_prev"),
-            dvs=tuple(float(v) for v in meta["dvs"]), step=float(meta["step"]), k=int(meta["k"]),
-            pending_probes=tuple(meta["pending_probes"]), rng_state=meta["rng_state"],
-            buckle_axis=np.asarray(meta["buckle_axis"], float),
-            hold=None if hold is None else (np.asarray(hold[0], float), np.asarray(hold[1], float)),
-            mu_pd=meta["mu_pd"], eigvec=arrays.get("eigvec"), predictor_at=arrays.get("predictor_at"),
-            counters=dict(meta["counters"]), elapsed_seconds=float(meta["elapsed_seconds"]),
-            resumes=tuple(meta["resumes"]))
+        return DeflationCheckpoint(fingerprint=meta["fingerprint"], state=_state(meta, arrays))
     except Exception as exc:  # noqa: BLE001 - a well-formed file with wrong content
         raise CheckpointError(f"{path}: incomplete deflation checkpoint ({exc.__class__.__name__}: {exc})") from exc
+
+
+def _state(meta: dict, arrays: dict) -> DeflationState:
+    """The state stored in a checkpoint's JSON ``meta`` and ``arrays``."""
+    hold = meta["hold"]
+    hold = None if hold is None else (np.asarray(hold[0], float), np.asarray(hold[1], float))
+    continuation = dict(hold=hold, mu_pd=meta["mu_pd"], eigvec=arrays.get("eigvec"),
+                        predictor_at=arrays.get("predictor_at"))
+    # Files without "hold_axis" (all before the key existed) have the hold's own axis.
+    hold_axis = meta.get("hold_axis", None if hold is None else hold[0].tolist())
+    return DeflationState(
+        records=tuple(EquilibriumRecord(**r) for r in meta["records"]), x_last=arrays["x_last"],
+        x_prev=arrays.get("x_prev"), dvs=tuple(float(v) for v in meta["dvs"]), step=float(meta["step"]),
+        k=int(meta["k"]), pending_probes=tuple(meta["pending_probes"]), rng_state=meta["rng_state"],
+        buckle_axis=np.asarray(meta["buckle_axis"], float),
+        continuation=continuation if meta.get("continuation", True) else None,
+        hold_axis=None if hold_axis is None else np.asarray(hold_axis, float),
+        counters=dict(meta["counters"]), elapsed_seconds=float(meta["elapsed_seconds"]),
+        resumes=tuple(meta["resumes"]), stop_reason=meta.get("stop_reason"))

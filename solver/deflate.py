@@ -10,13 +10,19 @@ branch (its tangent, from the last equilibrium's factorisation; a secant where u
 broken by a seeded radial perturbation of the initial positions (uniform in
 [-perturbation, perturbation] x edge length per vertex) and by the saddle escapes of
 newton.py (eigenvector sign chosen by the lower energy).
+
+The loop is ``state = advance(model, solver, state, settings, rng)`` over one value
+(state.DeflationState: records, last two equilibria, step, probes, generator, continuation); each
+``advance`` is one iteration: one accepted equilibrium, one halved step, or the stop. The
+protocol's actions beyond continuation (buckling start, hold release, fold probes) are in
+protocol.py.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -27,9 +33,14 @@ from .records import EquilibriumRecord
 from .checkpoint import CheckpointError, DeflationCheckpoint, check_fingerprint, run_fingerprint
 from .interrupt import StopRequest
 from .newton import NewtonSettings, NewtonSolver
-from .observe import observe_shape
-from .energy import bending
-from .mesh import axis_frame, folded_edge_count, hinge_angles, perturb
+from .mesh import folded_edge_count, hinge_angles, perturb
+from .protocol import buckled_start, mirror_buckled, observe, pogorelov_cap, probe_folds, release_hold
+from .state import DeflationState, restore_solver, snapshot
+
+# Re-exported: the protocol's actions lived here before protocol.py.
+__all__ = ["DeflationSettings", "DeflationState", "advance", "deflate", "initial_state", "resumed_state",
+           "buckled_start", "mirror_buckled", "observe", "pogorelov_cap", "probe_folds", "release_hold",
+           "on_spherical_branch", "transitions"]
 
 #: A step after which the pressure fell below this fraction of the previous one was abrupt (a snap
 #: between branches): the next step is cut to a quarter. Deliberately looser than
@@ -40,6 +51,22 @@ STEP_PRESSURE_DROP = 0.8
 #: this fraction of the previous one (the pressure drop of the sphere -> bowl snap, Quilliet 2012,
 #: sec. 3.2); the last spherical equilibrium before it is the buckling point.
 BUCKLE_PRESSURE_DROP = 0.7
+
+#: Step control after an accepted equilibrium: the next step is the last one times STEP_CUT_ABRUPT
+#: after an abrupt change (leaving the sphere, a pressure drop), STEP_SHRINK after a costly solve
+#: (more than step_shrink_iterations), STEP_GROW after a cheap one (at most step_grow_iterations).
+STEP_CUT_ABRUPT = 0.25
+STEP_SHRINK = 0.6
+STEP_GROW = 1.5
+
+#: The first buckling is resolved by steps of at most BUCKLE_WINDOW_STEP x its predicted volume
+#: (Material.buckle1_dv_theory, Quilliet 2012, sec. 3.2) while dV/V lies within BUCKLE_WINDOW
+#: times it: the prediction is only good to tens of percent on a mesh.
+BUCKLE_WINDOW = (0.4, 1.6)
+BUCKLE_WINDOW_STEP = 0.08
+
+#: Volumes closer than this (in dV/V) count as equal (dv_max, the fold-probe volumes).
+DV_EPS = 1e-12
 
 log = logging.getLogger(__name__)
 
@@ -91,364 +118,240 @@ class DeflationSettings:
     stop_when_folded: bool = False
 
 
-def observe(model: ShellModel, x: np.ndarray):
-    g = model.geometry
-    c = bending.mean_curvature(x, g.stencil, g.faces)
-    return observe_shape(x, g.faces, g.edges, d_over_r=model.material.d_over_r, face_curvature=c, x_rest=g.x0)
+def _record(model: ShellModel, k: int, dv: float, eq, event: str, wall_seconds: float) -> EquilibriumRecord:
+    """The trajectory's row for the equilibrium ``eq`` at dV/V = dv."""
+    mat = model.material
+    et = model.energy_terms(eq.x)
+    ob = observe(model, eq.x)
+    theta = hinge_angles(eq.x, model.geometry.faces, model.geometry.opposite)
+    return EquilibriumRecord(
+        step=k, dv_over_v=dv, pressure_over_landau=-eq.lam / mat.landau_pressure, pressure=-eq.lam,
+        energy_stretch=et["stretch"], energy_bend=et["bend"], energy_surface=et["surface"],
+        energy_koiter=et["koiter"], energy_total=et["total"], state=ob.state, folds=ob.folds,
+        folds_candidate=ob.folds_candidate, fold_snr=ob.fold_snr, rim_convexity=ob.rim_convexity,
+        n_dimples=ob.n_dimples, rim_radius_over_r=ob.rim_radius_over_r, rim_angle_rad=ob.rim_angle_rad,
+        depth_over_r=ob.depth_over_r, stable=eq.stable, newton_iterations=eq.iterations,
+        escapes=eq.escapes, residual=eq.residual, hold_force=eq.hold_force,
+        pin_reaction=eq.pin_reaction, converged=eq.converged, wall_seconds=wall_seconds,
+        hinge_angle_max_deg=float(np.degrees(theta.max())), folded_edges=folded_edge_count(theta), event=event)
 
 
-def pogorelov_cap(x0: np.ndarray, axis: np.ndarray, deficit: float, lobes: int = 0,
-                  amplitude: float = 0.0, spin: float = 0.0, rim_width: float = 0.0) -> np.ndarray:
-    """Unit rest sphere with the cap beyond the plane x.a = 1 - h mirrored through it (Pogorelov):
-    the mirrored cap removes 2 pi h^2 (3 - h) / 3 of volume, h chosen to remove ``deficit``. With
-    ``lobes`` = m > 0 the cap's opening angle is modulated, theta0 (1 + amplitude cos(m (phi - spin))),
-    cos(theta0) = 1 - h: a depression with m folds (the volume is then only approximate).
+def initial_state(model: ShellModel, solver: NewtonSolver, settings: DeflationSettings,
+                  rng: np.random.Generator, clock) -> DeflationState:
+    """The rest sphere, perturbed (module doc) and relaxed at V0: step 0. ``clock()``: compute
+    seconds so far. Stopped ("initial state did not converge", no records) if Newton fails."""
+    h = model.geometry.mean_edge_length
+    x = perturb(model.geometry.x0, settings.perturbation * h, rng)
+    eq = solver.solve(x, model.volume0, rng)
+    records = () if not eq.converged else (_record(model, 0, 0.0, eq, "", clock()),)
+    axis = rng.standard_normal(3)
+    return DeflationState(
+        records=records, x_last=eq.x, x_prev=None, dvs=(0.0,), step=settings.step_initial, k=0,
+        pending_probes=tuple(sorted(settings.fold_probe_dv)), buckle_axis=axis / np.linalg.norm(axis),
+        elapsed_seconds=clock(), stop_reason=None if eq.converged else "initial state did not converge",
+        **snapshot(solver, rng, eq.x))
 
-    ``rim_width`` w > 0 rounds the mirror's crease: the inward displacement 2 max(z - p, 0) becomes
-    2 w log(1 + exp((z - p) / w)) (a softplus, the same far from the rim), so that the start's rim
-    has a curvature radius ~w instead of one mesh edge (volume then approximate too)."""
-    from scipy.optimize import brentq
 
-    h = brentq(lambda h: 2 * np.pi * h**2 * (3 - h) / 3 - deficit, 0.0, 1.0)
-    z = x0 @ axis
-    if lobes:
-        _, e1, e2 = axis_frame(axis)
-        theta0 = float(np.arccos(1.0 - h))
-        plane = np.cos(theta0 * (1.0 + amplitude * np.cos(lobes * (np.arctan2(x0 @ e2, x0 @ e1) - spin))))
+def resumed_state(model: ShellModel, solver: NewtonSolver, checkpoint: DeflationCheckpoint,
+                  fingerprint: dict, settings: DeflationSettings, rng: np.random.Generator, clock) -> DeflationState:
+    """A checkpoint's state, restored into ``solver`` and ``rng``, its resume recorded
+    (CheckpointError if the checkpoint belongs to another run or lies beyond dv_max). Its solver
+    part is read back from the restored solver (the predictor's refactorisation counts as work;
+    a dropped continuation is the rebuilt one)."""
+    check_fingerprint(checkpoint, fingerprint)
+    state = checkpoint.state
+    if state.dv > settings.dv_max + DV_EPS:
+        raise CheckpointError(f"checkpoint is at dV/V {state.dv:.4f}, beyond dv_max {settings.dv_max}")
+    restore_solver(solver, rng, state, model.volume0 * (1.0 - state.dv))
+    log.info("resuming at step %d, dV/V %.4f (%d equilibria recorded)", state.k, state.dv, len(state.records))
+    resume = dict(step=state.k, dv_over_v=state.dv, elapsed_seconds=state.elapsed_seconds)
+    return replace(state, resumes=tuple(state.resumes) + (resume,), **snapshot(solver, rng, state.x_last),
+                   elapsed_seconds=clock())
+
+
+def _stop_reason(state: DeflationState, settings: DeflationSettings) -> str | None:
+    """Why the deflation ends before its next step (None: it goes on). Checked before each step,
+    so that a resumed run stops where the uninterrupted one did."""
+    if state.dv >= settings.dv_max - DV_EPS:
+        return "reached dv_max"
+    folded = state.records[-1].folded_edges
+    if settings.stop_when_folded and folded > 0:
+        return (f"faces folded at dV/V = {state.dv:.4f} ({folded} edges past 90 deg): "
+                "the mesh no longer resolves the shape")
+    return None
+
+
+def _choose_step(state: DeflationState, settings: DeflationSettings, buckle_dv: float) -> float:
+    """The step to try: the state's, capped by step_max and, near the predicted first buckling
+    ``buckle_dv``, by the buckling window's step."""
+    limit = settings.step_max
+    lo, hi = BUCKLE_WINDOW
+    if lo * buckle_dv < state.dv < hi * buckle_dv:
+        limit = min(limit, BUCKLE_WINDOW_STEP * buckle_dv)  # resolve the first buckling
+    return min(state.step, limit)
+
+
+def _predict(solver: NewtonSolver, state: DeflationState, dv_new: float, v_t: float,
+             settings: DeflationSettings) -> np.ndarray:
+    """Start of the next solve, on the constraints: the branch tangent from the last
+    equilibrium's factorisation (newton.py); else a secant through the last two equilibria of
+    the same state; else the last one."""
+    x_last = state.x_last
+    x_pred = solver.tangent_predictor(x_last, v_t) if settings.tangent_predictor else None
+    if x_pred is None:
+        if state.x_prev is not None and state.records[-1].state == state.records[-2].state:
+            ratio = (dv_new - state.dvs[-1]) / (state.dvs[-1] - state.dvs[-2])
+            x_pred = x_last + ratio * (x_last - state.x_prev)
+        else:
+            x_pred = x_last
+    return solver.project(x_pred, v_t)
+
+
+def _solve(model: ShellModel, solver: NewtonSolver, state: DeflationState, dv_new: float,
+           settings: DeflationSettings, rng: np.random.Generator):
+    """The equilibrium at dV/V = dv_new (maybe unconverged) and its event note. On the spherical
+    branch the dimple hold is off and Newton stops at a saddle; a lost branch is handed to
+    ``_lost_sphere``."""
+    v_t = model.volume0 * (1.0 - dv_new)
+    spherical = on_spherical_branch(state.records)
+    if spherical:
+        solver.release_dimple()
+    eq = solver.solve(_predict(solver, state, dv_new, v_t, settings), v_t, rng,
+                      max_iter=settings.sphere_max_iter if spherical else None, stop_on_saddle=spherical)
+    if spherical and not (eq.converged and eq.stable is not False):
+        return _lost_sphere(model, solver, state, eq, dv_new, settings, rng)
+    return eq, ""
+
+
+def _lost_sphere(model: ShellModel, solver: NewtonSolver, state: DeflationState, eq, dv_new: float,
+                 settings: DeflationSettings, rng: np.random.Generator):
+    """The spherical branch is lost (unstable or gone): start from Pogorelov's mirror-buckled
+    shape of the same volume, an isometry of the rest sphere except on its rim (Quilliet 2012,
+    sec. 3.2), about the seeded buckling axis (protocol.buckled_start). Keeps the failed
+    spherical attempt ``eq`` when that finds nothing."""
+    eq_b, event = buckled_start(model, solver, model.volume0 * (1.0 - dv_new), state.buckle_axis, settings, rng)
+    if eq_b is None:
+        return eq, ""
+    if event:
+        log.info("buckling start at dV/V %.4f: %s", dv_new, event)
+    return eq_b, event
+
+
+def _protocol_actions(model: ShellModel, solver: NewtonSolver, state: DeflationState, eq, event: str,
+                      dv_new: float, settings: DeflationSettings, rng: np.random.Generator):
+    """After a converged off-sphere equilibrium: the hold release (when its reaction is large) and
+    the fold probes due at this volume (protocol.py). Returns (equilibrium, event, pending probes)."""
+    probes = state.pending_probes
+    if on_spherical_branch(state.records):
+        return eq, event, probes
+    v_t = model.volume0 * (1.0 - dv_new)
+    if (settings.hold_release is not None and solver.hold is not None
+            and eq.hold_force > settings.hold_release * abs(eq.lam) / model.material.landau_pressure):
+        eq, event = release_hold(model, solver, eq, v_t, settings, rng)
+    if probes and dv_new >= probes[0] - DV_EPS:
+        ob = observe(model, eq.x)
+        if ob.state == "polygonal":
+            probes = tuple(p for p in probes if dv_new < p - DV_EPS)
+            eq, event = probe_folds(model, solver, eq, ob, v_t, settings, rng)
+    return eq, event, probes
+
+
+def _next_step(step: float, eq, records: tuple, settings: DeflationSettings) -> float:
+    """Step control after the accepted equilibrium ``eq`` (the last of ``records``; module doc)."""
+    # Abrupt: leaving the sphere or a pressure drop (axisymmetric <-> polygonal is gradual).
+    abrupt = (on_spherical_branch(records[:-1]) and not on_spherical_branch(records)) or \
+        records[-1].pressure_over_landau < STEP_PRESSURE_DROP * records[-2].pressure_over_landau
+    if abrupt:
+        return max(settings.step_min, STEP_CUT_ABRUPT * step)
+    if eq.iterations > settings.step_shrink_iterations:
+        return max(settings.step_min, STEP_SHRINK * step)
+    if eq.iterations <= settings.step_grow_iterations:
+        return min(settings.step_max, STEP_GROW * step)
+    return step
+
+
+def _failed(state: DeflationState, eq, step: float, dv_new: float, settings: DeflationSettings) -> dict:
+    """A failed attempt: the step halved (retried from the same equilibrium), or the stop when
+    that would go below step_min. Returns the state's changed fields."""
+    if step / 2 < settings.step_min:
+        stop = f"no equilibrium found beyond dV/V = {state.dv:.4f} (step {step:.2e})"
+        log.warning(stop)
+        return dict(step=step, stop_reason=stop)
+    log.info("no convergence at dV/V = %.4f (residual %.2e after %d iterations, %d escapes): "
+             "halving the step to %.2e", dv_new, eq.residual, eq.iterations, eq.escapes, step / 2)
+    return dict(step=step / 2)
+
+
+def _accepted(model: ShellModel, state: DeflationState, eq, event: str, step: float, dv_new: float,
+              settings: DeflationSettings, clock) -> dict:
+    """An accepted equilibrium: recorded as step k + 1, the last two positions shifted, the step
+    controlled. Returns the state's changed fields."""
+    k = state.k + 1
+    records = state.records + (_record(model, k, dv_new, eq, event, clock()),)
+    return dict(records=records, x_last=eq.x, x_prev=state.x_last, dvs=(state.dv, dv_new), k=k,
+                step=_next_step(step, eq, records, settings))
+
+
+def advance(model: ShellModel, solver: NewtonSolver, state: DeflationState, settings: DeflationSettings,
+            rng: np.random.Generator, *, clock=None) -> DeflationState:
+    """One iteration of the deflation: the next state after one accepted equilibrium, one halved
+    step after a failed attempt, or the stop (``stop_reason`` set). ``solver`` and ``rng`` are
+    where ``state`` left them (the live ones of the loop, or restored: state.restore_solver); the
+    returned state carries their new continuation, counters and generator state. ``clock()``:
+    compute seconds of the run so far (default: the state's plus the time in this call)."""
+    if clock is None:
+        t0 = time.perf_counter()
+        clock = lambda: state.elapsed_seconds + time.perf_counter() - t0  # noqa: E731
+    reason = _stop_reason(state, settings)
+    if reason is not None:
+        log.info(reason)
+        return replace(state, stop_reason=reason)
+    step = _choose_step(state, settings, model.material.buckle1_dv_theory)
+    dv_new = min(settings.dv_max, state.dv + step)
+    eq, event = _solve(model, solver, state, dv_new, settings, rng)
+    if not eq.converged:
+        changes = _failed(state, eq, step, dv_new, settings)
     else:
-        plane = 1.0 - h
-    if rim_width > 0:
-        over = rim_width * np.logaddexp(0.0, (z - plane) / rim_width)
-    else:
-        over = np.clip(z - plane, 0.0, None)
-    return x0 - 2.0 * over[:, None] * axis[None, :]
-
-
-def mirror_buckled(model: ShellModel, v_target: float, axis: np.ndarray) -> np.ndarray:
-    """Pogorelov's mirror-buckled rest sphere of volume ``v_target`` (``pogorelov_cap``), its rim
-    rounded over half the elastic length, w = 0.5 R gamma^(-1/4).
-
-    Why rounded: the sharp crease is one edge wide, so its bending forces grow with refinement.
-    Measured (10,242 vertices, buckling start relaxed at fixed volume, dimple held): gamma 800,
-    nu 0 at dV/V 0.19, sharp: no equilibrium in 80 iterations (residual 66, the mesh tangles; the
-    sweep's run stalled > 15 min there), rounded: 11 iterations; gamma 9330, nu 0.5 at 0.03: 11
-    (sharp) vs 15 (rounded) iterations, the same equilibrium (E 10.4442, P 0.2404 P_L); gamma 1436,
-    nu 0: 15 vs 13; gamma 4666, nu -0.8 at 0.15: 16 vs 23. Both fail at gamma 800, nu -0.5 and -0.8
-    at dV/V 0.30 and 0.36 (``buckled_start`` then continues; the nu -0.8 run itself buckled
-    earlier, at 0.34, directly in 25 iterations; docs/solver.md)."""
-    ell = model.material.fvk ** -0.25
-    return pogorelov_cap(model.geometry.x0, axis, model.volume0 - v_target, rim_width=0.5 * ell)
+        eq, event, probes = _protocol_actions(model, solver, state, eq, event, dv_new, settings, rng)
+        changes = dict(_accepted(model, state, eq, event, step, dv_new, settings, clock), pending_probes=probes)
+    x_last = changes.get("x_last", state.x_last)
+    return replace(state, **changes, **snapshot(solver, rng, x_last), elapsed_seconds=clock())
 
 
 def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings(), *,
             on_equilibrium=None, t_start=None, on_checkpoint=None, resume: DeflationCheckpoint | None = None,
             stop: StopRequest | None = None):
-    """Run the deflation. ``on_equilibrium(record, x)`` is called after every equilibrium
-    (for incremental writing and progress); ``on_checkpoint(checkpoint)`` after it with the
-    loop's whole state (checkpoint.py; the caller decides what to save). ``resume``: continue
-    from such a checkpoint instead of starting at the rest sphere (CheckpointError if it was
-    written for another run). ``stop``: a StopRequest (interrupt.py) checked at the start of every
-    Newton iteration and between a shift search's factorisations, which then raise KeyboardInterrupt. Returns (records, stop_reason, solver)."""
+    """Run the deflation: ``state = advance(...)`` from the rest sphere (or ``resume``) until the
+    state says why it stopped. ``on_equilibrium(record, x)`` is called after every equilibrium
+    (for incremental writing and progress); ``on_checkpoint(checkpoint)`` after it and after a
+    halved step, with the state and the run's fingerprint (checkpoint.py; the caller decides what
+    to save). ``resume``: continue from such a checkpoint instead of starting at the rest sphere
+    (CheckpointError if it was written for another run). ``stop``: a StopRequest (interrupt.py)
+    checked at the start of every Newton iteration and between a shift search's factorisations,
+    which then raise KeyboardInterrupt. Returns (records, stop_reason, solver)."""
     if t_start is None:
         t_start = time.perf_counter() - (resume.elapsed_seconds if resume is not None else 0.0)
-    mat: Material = model.material
+    clock = lambda: time.perf_counter() - t_start  # noqa: E731
     rng = np.random.default_rng(settings.seed)
     solver = NewtonSolver(model, settings.newton, stop_check=stop.check if stop is not None else None)
-    V0 = model.volume0
     fingerprint = run_fingerprint(model, settings) if (on_checkpoint is not None or resume is not None) else None
-    resumes = ()
-
-    def record(step, dv, eq, event=""):
-        et = model.energy_terms(eq.x)
-        ob = observe(model, eq.x)
-        theta = hinge_angles(eq.x, model.geometry.faces, model.geometry.opposite)
-        rec = EquilibriumRecord(
-            step=step, dv_over_v=dv, pressure_over_landau=-eq.lam / mat.landau_pressure, pressure=-eq.lam,
-            energy_stretch=et["stretch"], energy_bend=et["bend"], energy_surface=et["surface"],
-            energy_koiter=et["koiter"], energy_total=et["total"], state=ob.state, folds=ob.folds,
-            folds_candidate=ob.folds_candidate, fold_snr=ob.fold_snr, rim_convexity=ob.rim_convexity,
-            n_dimples=ob.n_dimples, rim_radius_over_r=ob.rim_radius_over_r, rim_angle_rad=ob.rim_angle_rad,
-            depth_over_r=ob.depth_over_r, stable=eq.stable, newton_iterations=eq.iterations,
-            escapes=eq.escapes, residual=eq.residual, hold_force=eq.hold_force,
-            pin_reaction=eq.pin_reaction, converged=eq.converged,
-            wall_seconds=time.perf_counter() - t_start, hinge_angle_max_deg=float(np.degrees(theta.max())),
-            folded_edges=folded_edge_count(theta), event=event)
-        records.append(rec)
-        if on_equilibrium is not None:
-            on_equilibrium(rec, eq.x)
-        return rec
-
-    def checkpoint():
-        if on_checkpoint is None:
-            return
-        on_checkpoint(DeflationCheckpoint(
-            fingerprint=fingerprint, records=tuple(records), x_last=xs[-1], x_prev=xs[-2] if len(xs) > 1 else None,
-            dvs=tuple(dvs), step=step, k=k, pending_probes=tuple(pending_probes),
-            rng_state=rng.bit_generator.state, buckle_axis=buckle_axis, counters=solver.counters(),
-            elapsed_seconds=time.perf_counter() - t_start, resumes=resumes, **solver.continuation_state(xs[-1])))
-
     if resume is None:
-        h = model.geometry.mean_edge_length
-        x = perturb(model.geometry.x0, settings.perturbation * h, rng)
-        eq = solver.solve(x, V0, rng)
-        if not eq.converged:
-            return [], "initial state did not converge", solver
-        records = []
-        xs = [eq.x]
-        dvs = [0.0]
-        record(0, 0.0, eq)
-        buckle_axis = rng.standard_normal(3)
-        buckle_axis /= np.linalg.norm(buckle_axis)
-        step = settings.step_initial
-        k = 0
-        pending_probes = sorted(settings.fold_probe_dv)
+        state = initial_state(model, solver, settings, rng, clock)
+        if state.stop_reason is not None:
+            return [], state.stop_reason, solver
+        if on_equilibrium is not None:
+            on_equilibrium(state.records[-1], state.x_last)
     else:
-        check_fingerprint(resume, fingerprint)
-        if resume.dvs[-1] > settings.dv_max + 1e-12:
-            raise CheckpointError(f"checkpoint is at dV/V {resume.dvs[-1]:.4f}, beyond dv_max {settings.dv_max}")
-        records = list(resume.records)
-        xs = [resume.x_last] if resume.x_prev is None else [resume.x_prev, resume.x_last]
-        dvs = list(resume.dvs)
-        step, k = resume.step, resume.k
-        pending_probes = list(resume.pending_probes)
-        buckle_axis = np.asarray(resume.buckle_axis, float)
-        rng.bit_generator.state = resume.rng_state
-        solver.restore_counters(resume.counters)
-        solver.restore_continuation_state(xs[-1], V0 * (1.0 - dvs[-1]), hold=resume.hold, mu_pd=resume.mu_pd,
-                                          eigvec=resume.eigvec, predictor_at=resume.predictor_at)
-        resumes = tuple(resume.resumes) + (dict(step=k, dv_over_v=dvs[-1], elapsed_seconds=resume.elapsed_seconds),)
-        log.info("resuming at step %d, dV/V %.4f (%d equilibria recorded)", k, dvs[-1], len(records))
-    checkpoint()
-    b1 = mat.buckle1_dv_theory
-    stop = "reached dv_max"
-    while dvs[-1] < settings.dv_max - 1e-12:
-        if settings.stop_when_folded and records[-1].folded_edges > 0:
-            # Checked here, before the next step, so that a resumed run stops there too.
-            stop = (f"faces folded at dV/V = {dvs[-1]:.4f} ({records[-1].folded_edges} edges past 90 deg): "
-                    "the mesh no longer resolves the shape")
-            log.info(stop)
-            break
-        dv_prev = dvs[-1]
-        limit = settings.step_max
-        if 0.4 * b1 < dv_prev < 1.6 * b1:
-            limit = min(limit, 0.08 * b1)  # resolve the first buckling
-        step = min(step, limit)
-        dv_new = min(settings.dv_max, dv_prev + step)
-        x_last = xs[-1]
-        v_t = V0 * (1.0 - dv_new)
-        spherical = on_spherical_branch(records)
-        event_b = ""
-        if spherical:
-            solver.release_dimple()
-        # Predictor: the branch tangent from the last equilibrium's factorisation (newton.py);
-        # else a secant through the last two equilibria of the same state; else the last one.
-        x_pred = solver.tangent_predictor(x_last, v_t) if settings.tangent_predictor else None
-        if x_pred is None:
-            if len(xs) >= 2 and records[-1].state == records[-2].state:
-                ratio = (dv_new - dv_prev) / (dvs[-1] - dvs[-2])
-                x_pred = x_last + ratio * (x_last - xs[-2])
-            else:
-                x_pred = x_last
-        x_pred = solver.project(x_pred, v_t)
-        eq = solver.solve(x_pred, v_t, rng, max_iter=settings.sphere_max_iter if spherical else None,
-                          stop_on_saddle=spherical)
-        if spherical and not (eq.converged and eq.stable is not False):
-            # The spherical branch is lost (unstable or gone): start from Pogorelov's
-            # mirror-buckled shape of the same volume, an isometry of the rest sphere except
-            # on its rim, with its axis drawn from the seeded generator.
-            eq_b, event_b = buckled_start(model, solver, v_t, buckle_axis, settings, rng)
-            if eq_b is not None:
-                eq = eq_b
-                if event_b:
-                    log.info("buckling start at dV/V %.4f: %s", dv_new, event_b)
-        if not eq.converged:
-            if step / 2 < settings.step_min:
-                stop = f"no equilibrium found beyond dV/V = {dv_prev:.4f} (step {step:.2e})"
-                log.warning(stop)
-                break
-            step /= 2
-            log.info("no convergence at dV/V = %.4f (residual %.2e after %d iterations, %d escapes): "
-                     "halving the step to %.2e", dv_new, eq.residual, eq.iterations, eq.escapes, step)
-            checkpoint()  # with the halved step: a resume does not repeat the failed attempt
-            continue
-        event = event_b
-        if (settings.hold_release is not None and solver.hold is not None and not spherical
-                and eq.hold_force > settings.hold_release * abs(eq.lam) / mat.landau_pressure):
-            eq, event = release_hold(model, solver, eq, v_t, settings, rng)
-        if pending_probes and dv_new >= pending_probes[0] - 1e-12 and not spherical:
-            ob = observe(model, eq.x)
-            if ob.state == "polygonal":
-                while pending_probes and dv_new >= pending_probes[0] - 1e-12:
-                    pending_probes.pop(0)
-                eq, event = probe_folds(model, solver, eq, ob, v_t, settings, rng)
-        k += 1
-        prev = records[-1]
-        rec = record(k, dv_new, eq, event)
-        xs = [xs[-1], eq.x]
-        dvs = [dvs[-1], dv_new]
-        # Abrupt: leaving the sphere or a pressure drop (axisymmetric <-> polygonal is gradual).
-        abrupt = (on_spherical_branch(records[:-1]) and not on_spherical_branch(records)) or \
-            rec.pressure_over_landau < STEP_PRESSURE_DROP * prev.pressure_over_landau
-        if abrupt:
-            step = max(settings.step_min, 0.25 * step)
-        elif eq.iterations > settings.step_shrink_iterations:
-            step = max(settings.step_min, 0.6 * step)
-        elif eq.iterations <= settings.step_grow_iterations:
-            step = min(settings.step_max, 1.5 * step)
-        checkpoint()
-    return records, stop, solver
-
-
-def buckled_start(model: ShellModel, solver: NewtonSolver, v_target: float, axis: np.ndarray,
-                  settings: DeflationSettings, rng: np.random.Generator):
-    """The buckled equilibrium at the volume where the sphere was lost: (equilibrium or None, note).
-
-    First Newton from Pogorelov's mirror-buckled shape of that volume (``mirror_buckled``), the
-    dimple held (when ``hold_dimple``). Thin shells converge there in 10-20 iterations. Thick
-    shells with nu < 0 buckle late (sqrt(3(1-nu)/(1+nu)) d/R: dV/V 0.32 at gamma 800, nu -0.5) into
-    a cap ~60 deg wide whose mirrored start is far from equilibrium: measured on 10,242 vertices
-    (gamma 800, nu -0.5, dV/V 0.30) Newton folds the rim's triangles over (hinge turning angles
-    2.8-3.05 rad by iteration 3, faces shrinking to 1e-3 of their rest area) and never converges.
-    The same start at a smaller deficit does (dV/V 0.20: 11 iterations, P 0.32 P_L), so then:
-    a volume homotopy along the buckled branch, from Pogorelov's shape at a fraction f of the
-    deficit (``buckle_homotopy_fractions``; a start that relaxes back to the sphere, or fails,
-    tries the next f) up to the target in steps of at most a quarter of the gap (halved on
-    failure). The intermediate states are equilibria of the buckled branch, not of the
-    deflation path, and are not recorded."""
-    h_iter = settings.buckle_homotopy_max_iter
-    dv_t = 1.0 - v_target / model.volume0
-
-    def start(v, max_iter):
-        x_b = model.project_volume(mirror_buckled(model, v, axis), v)
-        if settings.hold_dimple:
-            solver.hold_dimple(x_b, axis)
-        else:
-            solver.release_dimple()
-        return solver.solve(x_b, v, rng, max_iter=max_iter)
-
-    eq = start(v_target, settings.buckle_start_max_iter)
-    if eq.converged and eq.stable is not False:
-        return eq, ""
-    for f in settings.buckle_homotopy_fractions:
-        dv = f * dv_t
-        eq = start(model.volume0 * (1.0 - dv), h_iter)
-        if not (eq.converged and eq.stable is not False and observe(model, eq.x).state != "spherical"):
-            log.info("buckling homotopy: no buckled equilibrium from Pogorelov's shape at dV/V %.4f", dv)
-            continue
-        step = (dv_t - dv) / 4.0
-        while dv < dv_t - 1e-12 and step >= 1e-3 * dv_t:
-            dv_next = min(dv_t, dv + step)
-            v = model.volume0 * (1.0 - dv_next)
-            x_p = solver.tangent_predictor(eq.x, v)
-            nxt = solver.solve(solver.project(eq.x if x_p is None else x_p, v), v, rng, max_iter=h_iter)
-            if nxt.converged and nxt.stable is not False:
-                eq, dv = nxt, dv_next
-            else:
-                step /= 2.0
-        if dv >= dv_t - 1e-12:
-            return eq, f"volume homotopy from dV/V {f * dv_t:.4f} (Pogorelov start at the target failed)"
-        log.info("buckling homotopy from dV/V %.4f stalled at %.4f", f * dv_t, dv)
-    solver.release_dimple()
-    return None, ""
-
-
-def release_hold(model: ShellModel, solver: NewtonSolver, eq, v_target: float,
-                 settings: DeflationSettings, rng: np.random.Generator):
-    """Re-solve a held equilibrium without the dimple hold; re-anchor the hold at the free state.
-
-    The hold (newton.py) fixes the dimple's position in the material frame at its value at the
-    first buckling. Its reaction should be a lattice force, ~1e-3 DeltaP_Landau; measured on deep
-    states it grows to 20-30 % of the pressure (docs/solver.md), i.e. the held state is not a free
-    equilibrium. Returns (equilibrium, event note); the held one when the free solve fails."""
-    held = solver.hold
-    force = eq.hold_force * model.material.landau_pressure / max(abs(eq.lam), 1e-300)
-    solver.release_dimple()
-    free = solver.solve(eq.x, v_target, rng, max_iter=settings.hold_release_max_iter)
-    if free.converged and free.stable is not False:
-        solver.hold_dimple(free.x, np.asarray(observe(model, free.x).axis))
-        moved = float(np.linalg.norm(free.x - eq.x, axis=1).max() / model.geometry.mean_edge_length)
-        log.info("hold released at dV/V %.4f (reaction %.1f %% of |P|): free in %d iterations, max move %.2f edges",
-                 1 - v_target / model.volume0, 100 * force, free.iterations, moved)
-        return free, f"hold released ({100 * force:.0f} % of |P|; moved {moved:.2f} edges)"
-    solver.restore_hold(held)
-    return eq, f"hold kept ({100 * force:.0f} % of |P|; free solve failed)"
-
-
-def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float,
-                settings: DeflationSettings, rng: np.random.Generator):
-    """Fold-branch selection at imposed volume: returns (equilibrium to continue from, note).
-
-    A quasi-static continuation follows the fold branch on which the wrinkles nucleated: every
-    W-branch is a local minimum and the s-cones never renumber unless their branch dies.
-    Measured (2,562 vertices, dV/V 0.6, caps of W folds relaxed at fixed volume): at gamma = 9330,
-    nu = 0.3 the minima found have W = 3-5 within ~2 kappa of each other (E ~ 111 kappa; W = 5, 6
-    starts fall back to W = 4, one W = 4 state probed +1/+2 reached a W = 3 state 1.5 kappa lower);
-    at gamma = 6.06e4, nu = 0.5 W = 6 is lowest (138.9 kappa; W = 4: 140.5, W = 8: 146.4). But that
-    mesh under-resolves gamma = 6.06e4 (edge 0.68 sqrt(dR)): on 10,242 vertices (edge 0.34) the
-    W = 4 state (E 156.92) beat both probes, whose W = 6 and W = 8 coarse caps relaxed to W = 4
-    (159.68) and to an axisymmetric bowl (165.43). So on resolved meshes the low W of the
-    continuation is (so far) also the lowest-energy W found; the probes are an option, off by
-    default, to test that at other (fvk, nu, dV/V), not a fix (docs/solver.md). The paper's W grows
-    with deflation ("first does W decrease ... then it increases again"), so its shells do
-    renumber. Candidates: Pogorelov caps of the same volume (mirror plane h from
-    2 pi h^2 (3 - h) / 3 = DeltaV), axis = the observed dimple axis, opening angle modulated as
-    theta (1 + a cos(m phi)), m = W + offset (m >= 3), relaxed by Newton with the dimple held
-    at its new position (first on a coarser icosphere, then on the shell's own mesh). A candidate replaces the current state when it converges to a stable
-    single-dimple polygonal state of lower total energy (Koiter + stretching at the same
-    volume); otherwise the current state is kept (and re-solved, one iteration, so that the
-    tangent predictor and the hold refer to it again)."""
-    from .model import build_model
-    from .mesh import prolong
-
-    g = model.geometry
-    axis = np.asarray(ob.axis, float)
-    # Candidates start far from equilibrium (a sharp mirrored crease): on 10,242 vertices such a
-    # relaxation took > 7 min; relaxed on the coarser icosphere first (10-25 s at 2,562) and
-    # carried over (mesh.prolong), the fine solve starts near its minimum.
-    coarse = None
-    if settings.fold_probe_coarse_vertices and settings.fold_probe_coarse_vertices < len(g.x0):
-        coarse = build_model(model.material, settings.fold_probe_coarse_vertices, model.bending_form)
-        coarse_solver = NewtonSolver(coarse, solver.settings, stop_check=solver.stop_check)
-    x0_start = (coarse if coarse is not None else model).geometry.x0
-    deficit = model.volume0 - v_target
-    spin = float(rng.uniform(0.0, 2 * np.pi))
-    e_cur = model.energy(eq.x)
-    best, best_e, best_ob = None, e_cur, ob
-    hold = solver.hold
-    for off in settings.fold_probe_offsets:
-        m = ob.folds + int(off)
-        if m < 3:
-            continue
-        x_c = pogorelov_cap(x0_start, axis, deficit, m, settings.fold_probe_amplitude, spin)
-        if coarse is not None:
-            vc = coarse.volume0 * v_target / model.volume0
-            x_c = coarse.project_volume(x_c, vc)
-            coarse_solver.hold_dimple(x_c, axis)
-            pre = coarse_solver.solve(x_c, vc, rng, max_iter=settings.fold_probe_max_iter)
-            if not pre.converged:
-                log.info("fold probe W%d -> W%d: no coarse equilibrium", ob.folds, m)
-                continue
-            x_c = prolong(pre.x, coarse.geometry, g)
-        x_c = model.project_volume(x_c, v_target)
-        if hold is not None:
-            solver.hold_dimple(x_c, np.asarray(observe(model, x_c).axis))
-        cand = solver.solve(x_c, v_target, rng, max_iter=settings.fold_probe_max_iter)
-        if not (cand.converged and cand.stable):
-            log.info("fold probe W%d -> W%d: not converged/stable", ob.folds, m)
-            continue
-        ob_c = observe(model, cand.x)
-        e_c = model.energy(cand.x)
-        log.info("fold probe at dV/V %.3f: W%d (E %.4f) vs candidate %s W%d (E %.4f), %d iterations",
-                 1 - v_target / model.volume0, ob.folds, e_cur, ob_c.state, ob_c.folds, e_c, cand.iterations)
-        if ob_c.state == "polygonal" and ob_c.n_dimples == 1 and e_c < best_e - 1e-6 * abs(best_e):
-            best, best_e, best_ob = cand, e_c, ob_c
-    if best is None:
-        solver.restore_hold(hold)
-        return solver.solve(eq.x, v_target, rng), ""
-    if hold is not None:
-        solver.hold_dimple(best.x, np.asarray(best_ob.axis))
-    again = solver.solve(best.x, v_target, rng)
-    return (again if again.converged else best), f"W{ob.folds} -> W{best_ob.folds} (dE {best_e - e_cur:.3g})"
+        state = resumed_state(model, solver, resume, fingerprint, settings, rng, clock)
+    while True:
+        if on_checkpoint is not None:
+            on_checkpoint(DeflationCheckpoint(fingerprint=fingerprint, state=state))
+        new = advance(model, solver, state, settings, rng, clock=clock)
+        if new.stop_reason is not None:
+            return list(new.records), new.stop_reason, solver
+        if on_equilibrium is not None and len(new.records) > len(state.records):
+            on_equilibrium(new.records[-1], new.x_last)
+        state = new
 
 
 def on_spherical_branch(records) -> bool:

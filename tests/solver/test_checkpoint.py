@@ -85,6 +85,8 @@ def test_checkpoint_file_round_trip(uninterrupted, tmp_path):
     np.testing.assert_array_equal(r.hold[0], c.hold[0])
     np.testing.assert_array_equal(r.hold[1], c.hold[1])
     assert r.fingerprint == c.fingerprint and r.counters == c.counters
+    assert r.state.stop_reason is None and r.state.continuation is not None  # the loop's state, as one value
+    np.testing.assert_array_equal(r.state.hold_axis, c.state.hold_axis)
     # Another run refuses it, naming the difference.
     other = build_model(Material(FVK * 1.1, NU), NV)
     with pytest.raises(CheckpointError, match="fvk"):
