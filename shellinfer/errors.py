@@ -17,6 +17,12 @@ A command handling several inputs exits with the most severe status of any of th
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
+def reason_for(path, message: str) -> str:
+    """An error message without its leading "PATH: " (a results table names the file already)."""
+    prefix = f"{path}: "
+    return message[len(prefix):] if message.startswith(prefix) else message
+
+
 class ShellInferError(Exception):
     """Base class of every error shellinfer reports to a user."""
 

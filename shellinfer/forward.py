@@ -105,8 +105,7 @@ class ForwardDomain:
 
     def d_over_r_bounds(self, poisson):
         """(lower, upper) d/R bounds at the given nu (arrays broadcast like ``poisson``)."""
-        one_m = 12.0 * (1.0 - np.asarray(poisson, dtype=float) ** 2)
-        return np.sqrt(one_m / self.fvk_max), np.sqrt(one_m / self.fvk_min)
+        return d_over_r_from(self.fvk_max, poisson), d_over_r_from(self.fvk_min, poisson)
 
     def contains(self, d_over_r, poisson):
         d_over_r = np.asarray(d_over_r, dtype=float)

@@ -122,16 +122,17 @@ class Capsule:
 
 
 def measure_file(path, pixel_size_um):
-    """(capsules, failure): the file's measured capsules, or a (status, message) failure."""
+    """(capsules, error): the file's measured capsules, or the MeasurementError that stopped it
+    (its exit_code: 2 unreadable, 1 no capsule)."""
     from ..errors import MeasurementError
     from ..image import measure_image
 
     try:
         ms = list(measure_image(path, pixel_size_um=pixel_size_um))
     except MeasurementError as exc:
-        return [], (exc.exit_code, str(exc))
+        return [], exc
     if not ms:
-        return [], (1, f"{path}: no capsule found")
+        return [], MeasurementError(f"{path}: no capsule found")
     return [Capsule(path, k, m, _jsonable_row(m.to_row(pixel_size_um))) for k, m in enumerate(ms)], None
 
 
@@ -203,15 +204,12 @@ def _single(args, capsules) -> int:
 
 
 def run(args) -> int:
-    from ..errors import MeasurementError, UnreadableImageError
-
     _check_args(args)
     paths = expand_inputs(args.images)
     if len(paths) == 1:
-        capsules, failure = measure_file(paths[0], args.pixel_size_um)
-        if failure is not None:
-            status, message = failure
-            raise (UnreadableImageError if status == 2 else MeasurementError)(message)
+        capsules, error = measure_file(paths[0], args.pixel_size_um)
+        if error is not None:
+            raise error
         if len(capsules) == 1 or args.capsule is not None:
             return _single(args, capsules)
     from .analyse_batch import run_batch

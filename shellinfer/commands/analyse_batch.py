@@ -12,9 +12,12 @@ import logging
 import os
 import sys
 
-from ..errors import EXIT_FAILED, EXIT_OK, ShellInferError
+from ..errors import EXIT_FAILED, EXIT_OK, ShellInferError, reason_for
 
 log = logging.getLogger(__name__)
+
+#: Fewest inverted capsules for a joint inference of the batch.
+BATCH_MIN_CAPSULES_FOR_JOINT = 2
 
 #: Columns of capsules.csv, in order (units in the names).
 COLUMNS = (
@@ -25,8 +28,7 @@ COLUMNS = (
 
 
 def _error_row(path, index, message) -> dict:
-    reason = message[len(str(path)) + 2:] if message.startswith(f"{path}: ") else message
-    return {"file": os.path.basename(path), "capsule": index, "status": "error", "error": reason}
+    return {"file": os.path.basename(path), "capsule": index, "status": "error", "error": reason_for(path, message)}
 
 
 def _posterior_row(capsule, post, folder) -> dict:
@@ -65,12 +67,11 @@ def _invert_all(args, paths, measure_file, analyse_capsule):
     """(rows, posteriors, capsules, status) over every file and capsule, failures isolated."""
     rows, posts, inverted, status = [], [], [], EXIT_OK
     for path in paths:
-        capsules, failure = measure_file(path, args.pixel_size_um)
-        if failure is not None:
-            code, message = failure
-            status = max(status, code)
-            sys.stderr.write(f"shellinfer: {message}\n")
-            rows.append(_error_row(path, "", message))
+        capsules, error = measure_file(path, args.pixel_size_um)
+        if error is not None:
+            status = max(status, error.exit_code)
+            sys.stderr.write(f"shellinfer: {error}\n")
+            rows.append(_error_row(path, "", str(error)))
             continue
         several = len(capsules) > 1
         for capsule in capsules:
@@ -129,6 +130,3 @@ def run_batch(args, paths, measure_file, analyse_capsule) -> int:
     joint_inference(args, posts, inverted, rows, failed)
     return status
 
-
-#: Fewest inverted capsules for a joint inference of the batch.
-BATCH_MIN_CAPSULES_FOR_JOINT = 2

@@ -66,7 +66,7 @@ def total_summary(n_images, rows, n_failed_images) -> str:
 
 
 def run(args) -> int:
-    from ..errors import EXIT_FAILED, EXIT_OK, InputError, MeasurementError
+    from ..errors import EXIT_FAILED, EXIT_OK, InputError, MeasurementError, reason_for
     from ..image import CapsuleMeasurement, measure_image, read_pages, write_overlay
 
     px = args.pixel_size_um
@@ -81,8 +81,7 @@ def run(args) -> int:
             status = max(status, exc.exit_code)
             msg = str(exc)
             sys.stderr.write(f"shellinfer: {msg}\n")
-            reason = msg[len(str(path)) + 2:] if msg.startswith(f"{path}: ") else msg
-            rows.append(CapsuleMeasurement(file=str(path), status="error", error=reason).to_row(px))
+            rows.append(CapsuleMeasurement(file=str(path), status="error", error=reason_for(path, msg)).to_row(px))
             continue
         rows.extend(m.to_row(px) for m in ms)
         if args.overlays is not None:

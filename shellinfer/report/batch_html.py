@@ -13,6 +13,7 @@ import numpy as np
 
 from .. import __version__
 from ..fileio import atomic_write_bytes
+from ..inference.batch import UNITS as BATCH_UNITS
 from .figures import figure_png_base64
 from .html import (_CSS, CITATION, EMCEE_CITATION, MODEL_STATUS, TABLES_FOLDS_STATUS, UNIT_TEXT, _e, _table, _unit_cell,
                    missing_and_caveats, readable_flag)
@@ -26,7 +27,6 @@ BATCH_LABELS = {
     "sigma_ln_thickness": "capsule-to-capsule spread of ln d (\u03c3)",
 }
 
-BATCH_UNITS = {"thickness_um": "um", "poisson": "1", "young_pa": "Pa", "sigma_ln_thickness": "1"}
 
 
 def _estimate_cells(samples) -> tuple:

@@ -96,6 +96,7 @@ def run_row(stored) -> dict:
     conv = _resolved(traj, cut)
     lo, hi = FOLDS_WINDOW
     window = conv[(conv["state"] == "polygonal") & conv["dv_over_v"].between(lo, hi)]["folds"].to_numpy(float)
+    folds_mean, folds_sd = folds_deflated_stats(window)
     states = conv["state"].to_numpy()
     poly = np.flatnonzero(states == "polygonal")
     axi_first = bool(len(poly) and np.any(states[: poly[0]] == "axisymmetric"))
@@ -119,8 +120,8 @@ def run_row(stored) -> dict:
         "buckle1_pressure_over_landau": _none_float(summary.get("buckle1_pressure_over_landau")),
         "buckle2_dv_over_v": _none_float(summary.get("buckle2_dv_over_v")),
         "axisymmetric_before_polygonal": axi_first,
-        "folds_deflated": folds_deflated_stats(window)[0],
-        "folds_deflated_sd": folds_deflated_stats(window)[1],
+        "folds_deflated": folds_mean,
+        "folds_deflated_sd": folds_sd,
         "folds_deflated_n": int(len(window)),
         "pressure_min_over_landau": _resolved_pressure_min(traj, _none_float(summary.get("pressure_min_over_landau")), cut,
                                                            spec.dv_max),
