@@ -1,13 +1,15 @@
 """Reference (rest) geometry: a triangulated sphere of radius R = 1, frozen once.
 
-The rest mesh is an icosphere (trimesh): 10 * 4^k + 2 vertices. Every energy is
-measured against this mesh, so the rest sphere is exactly stress-free (as the shell of Quilliet
-2012, eq. (6)).
+The rest mesh is an icosphere (trimesh): 10 * 4^k + 2 vertices, or any closed triangulation with
+its vertices on the unit sphere (``reference_from_mesh``: a locally refined icosphere,
+solver/refine.py). Every energy is measured against this mesh, so the rest sphere is exactly
+stress-free (as the shell of Quilliet 2012, eq. (6)).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import functools
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -80,10 +82,26 @@ class ReferenceGeometry:
     opposite: np.ndarray
     stencil: np.ndarray
     edges: np.ndarray
-    # Fixed sparse pattern of the Hessian (union of the 6-vertex face stencils), CSC.
-    hess_indptr: np.ndarray = field(repr=False)
-    hess_indices: np.ndarray = field(repr=False)
-    hess_scatter: np.ndarray = field(repr=False)  # (F*18*18,) position of each element entry in data
+
+    # Fixed sparse pattern of the Hessian (union of the 6-vertex face stencils), CSC: computed on
+    # first use (seconds at 10,242 vertices), since energies alone (observe, convergence checks)
+    # need only the connectivity.
+    @functools.cached_property
+    def _hess_pattern(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return hessian_pattern(self.stencil, self.n_vertices)
+
+    @property
+    def hess_indptr(self) -> np.ndarray:
+        return self._hess_pattern[0]
+
+    @property
+    def hess_indices(self) -> np.ndarray:
+        return self._hess_pattern[1]
+
+    @property
+    def hess_scatter(self) -> np.ndarray:
+        """(F*18*18,) position of each face-stencil Hessian entry in the CSC data."""
+        return self._hess_pattern[2]
 
     @property
     def n_vertices(self) -> int:
@@ -115,23 +133,48 @@ def connectivity(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return opposite, np.hstack([faces, opposite]), np.unique(e, axis=0)
 
 
+#: Largest | |x0| - 1 | of a rest vertex: the rest shell is the unit sphere (Quilliet 2012, eq. (6):
+#: the stress-free state is a sphere of radius R = 1); a refinement puts its new vertices there exactly.
+REST_RADIUS_TOL = 1e-12
+
+
 def build_reference(vertices: int) -> ReferenceGeometry:
     """Icosphere with the nearest available vertex count, and its Hessian pattern."""
-    x0, faces = icosphere(vertices)
+    return reference_from_mesh(*icosphere(vertices))
+
+
+def reference_from_mesh(x0: np.ndarray, faces: np.ndarray) -> ReferenceGeometry:
+    """Rest geometry of any closed, outward-oriented triangulation whose vertices lie on the unit
+    sphere (an icosphere, or a locally refined one: solver/refine.py): connectivity and the fixed
+    Hessian pattern (union of the 6-vertex face stencils). ValueError for a vertex off the sphere,
+    an open, non-manifold or inward-oriented mesh."""
+    x0 = np.asarray(x0, dtype=float)
+    faces = np.asarray(faces, dtype=np.int64)
+    off = np.abs(np.linalg.norm(x0, axis=1) - 1.0).max()
+    if off > REST_RADIUS_TOL:
+        raise ValueError(f"rest vertices must lie on the unit sphere (largest | |x0| - 1 | = {off:.3g})")
+    if faces.ndim != 2 or faces.shape[1] != 3 or faces.min() < 0 or faces.max() >= len(x0):
+        raise ValueError("faces must be (F, 3) indices of the rest vertices")
+    if np.einsum("ij,ij->i", x0[faces[:, 0]], np.cross(x0[faces[:, 1]], x0[faces[:, 2]])).sum() <= 0:
+        raise ValueError("faces must be oriented outward (positive enclosed volume)")
     opposite, stencil, edges = connectivity(faces)
-    dof = (3 * stencil[:, :, None] + np.arange(3)[None, None, :]).reshape(len(faces), 18)
+    return ReferenceGeometry(x0=x0, faces=faces, opposite=opposite, stencil=stencil, edges=edges)
+
+
+def hessian_pattern(stencil: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CSC (indptr, indices) of the union of the 6-vertex face stencils' (18, 18) blocks, and the
+    position in the CSC data of every block entry (F*18*18,), face-major."""
+    F = len(stencil)
+    dof = (3 * stencil[:, :, None] + np.arange(3)[None, None, :]).reshape(F, 18)
     rows = np.repeat(dof, 18, axis=1).ravel()
     cols = np.tile(dof, (1, 18)).ravel()
-    n = 3 * len(x0)
+    n = 3 * n_vertices
     key = cols.astype(np.int64) * n + rows  # CSC order: by column, then row
     uniq, scatter = np.unique(key, return_inverse=True)
     ucol = uniq // n
     urow = uniq % n
     indptr = np.searchsorted(ucol, np.arange(n + 1)).astype(np.int64)
-    return ReferenceGeometry(
-        x0=x0, faces=faces, opposite=opposite, stencil=stencil, edges=edges,
-        hess_indptr=indptr, hess_indices=urow.astype(np.int64), hess_scatter=scatter.astype(np.int64),
-    )
+    return indptr, urow.astype(np.int64), scatter.astype(np.int64)
 
 
 def hinge_angles(x: np.ndarray, faces: np.ndarray, opposite: np.ndarray) -> np.ndarray:

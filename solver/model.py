@@ -222,7 +222,17 @@ def build_model(material: Material, vertices: int, bending_form: str = "koiter")
     star_perp_sq_mean_curvature; has spurious mesh modes, for comparison only)."""
     if bending_form not in BENDING_FORMS:
         raise ValueError(f"bending form must be one of {tuple(BENDING_FORMS)}, got {bending_form!r}")
-    geom = build_reference(vertices)
+    return model_on(material, build_reference(vertices), bending_form)
+
+
+def model_on(material: Material, geom: ReferenceGeometry, bending_form: str = "koiter") -> ShellModel:
+    """The discrete shell on a given rest geometry (an icosphere, or a locally refined sphere from
+    solver/refine.py); ``bending_form`` as in :func:`build_model`. Every per-face stiffness and rest
+    value is computed from ``geom`` alone, so the rest state is stress-free on any rest mesh
+    (exactly for koiter/koiter-tan and stretching; up to the cotangent curvature's discretisation
+    error for the vertex forms)."""
+    if bending_form not in BENDING_FORMS:
+        raise ValueError(f"bending form must be one of {tuple(BENDING_FORMS)}, got {bending_form!r}")
     a0, area0 = rest_metric(geom.x0, geom.faces)
     Q = np.linalg.inv(a0)
     t, S = trace_vectors(Q)
