@@ -1,0 +1,256 @@
+"""Local mesh refinement (solver/refine.py, docs/refinement.md): conformity and shape after
+repeated local refinement, the rest state on a refined sphere, finite-difference derivatives of
+every energy there, a Newton relaxation at imposed volume, states mapped onto a finer mesh, the
+marking rules and the resolution check."""
+
+import dataclasses
+import hashlib
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from shellinfer.solver import refine as R
+from shellinfer.solver.material import Material
+from shellinfer.solver.mesh import build_reference, icosphere, reference_from_mesh
+from shellinfer.solver.model import BENDING_FORMS, build_model, model_on
+from shellinfer.solver.newton import NewtonSolver
+from shellinfer.solver.state import DeflationState
+
+AXIS = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
+
+
+def _band_refined(vertices=642, levels=2, lo=0.3, hi=0.9):
+    """An icosphere refined ``levels`` times in a band about AXIS (a dimple rim's kind of region)."""
+    m = R.adaptive_mesh(build_reference(vertices))
+    for _ in range(levels):
+        m = R.refine(m, R.mark_band(m.geometry, AXIS, lo, hi)).fine
+    return m
+
+
+@pytest.fixture(scope="module")
+def refined():
+    return _band_refined()
+
+
+def test_icosphere_arrays_unchanged():
+    """build_reference(642) gives, bit for bit, the arrays it gave before reference_from_mesh and
+    the lazily computed Hessian pattern (digest taken from the previous implementation; it also
+    changes if trimesh's icosphere does)."""
+    g = build_reference(642)
+    h = hashlib.sha256()
+    for k in ("x0", "faces", "opposite", "stencil", "edges", "hess_indptr", "hess_indices", "hess_scatter"):
+        v = getattr(g, k)
+        h.update(k.encode())
+        h.update(str(v.dtype).encode())
+        h.update(np.ascontiguousarray(v).tobytes())
+    assert h.hexdigest() == "47a3930fb829eec4c00ad4a8e116b99b48c2be608936607aacb15b41efaa373c"
+
+
+def test_uniform_refinement_is_the_next_icosphere_and_relabelling_keeps_the_energy():
+    """Red refinement of every face with normalised midpoints is the icosphere subdivision: the
+    162-vertex icosphere refined once has the 642-vertex one's vertices. The labelled (rotated)
+    faces give the same energies as the original order."""
+    fine = R.refine(R.adaptive_mesh(build_reference(162)), np.ones(320, bool)).fine.geometry
+    x642, _ = icosphere(642)
+    dist, _ = cKDTree(x642).query(fine.x0)
+    assert dist.max() < 1e-12 and fine.n_vertices == 642
+    mat = Material(2.0e4, 0.3)
+    base = build_reference(642)
+    labelled = R.adaptive_mesh(base).geometry
+    x = base.x0 * (1 + 0.05 * np.random.default_rng(0).standard_normal((642, 1)))
+    for form in BENDING_FORMS:
+        e0, e1 = model_on(mat, base, form).energy(x), model_on(mat, labelled, form).energy(x)
+        assert e1 == pytest.approx(e0, rel=1e-11)
+
+
+def test_repeated_local_refinement_stays_conforming_manifold_and_well_shaped():
+    """Four rounds of a band, a vertex set (an s-cone tip's kind) and a hinge-angle rule: every
+    mesh a closed, outward, vertex-manifold sphere (Euler characteristic 2) with its rest
+    vertices on the unit sphere, and the smallest angle bounded (newest-vertex classes: 29.7 deg
+    measured from the icosphere's 54 deg)."""
+    m = R.adaptive_mesh(build_reference(162))
+    tip = int(np.argmax(m.geometry.x0 @ AXIS))
+    for level in range(4):
+        g = m.geometry
+        dented = g.x0.copy()
+        dented[tip] *= 0.8  # a sharp dent: its hinges exceed the bound
+        marks = (R.mark_band(g, AXIS, 0.5, 0.8) | R.mark_vertices(g, [tip], rings=2)
+                 | R.mark_hinge_angle(g, dented, np.radians(15.0)))
+        step = R.refine(m, marks)
+        m = step.fine
+        q = R.mesh_quality(m.geometry.x0, m.geometry.faces)
+        assert q.ok and q.euler == 2, q
+        assert q.min_angle_deg > 27.0 and q.max_angle_deg < 125.0  # half the initial smallest angle
+        assert q.n_vertices == step.coarse.n_vertices + len(step.parents)
+        P = step.prolongation
+        assert np.allclose(P.sum(axis=1), 1.0)
+        assert np.array_equal(m.geometry.x0[:step.coarse.n_vertices], step.coarse.geometry.x0)
+        assert m.generation.max() == 2 * (level + 1)
+    assert m.n_vertices > 4 * 162
+
+
+def test_quality_check_and_reference_reject_a_hanging_node_and_a_flipped_face():
+    x0, f = icosphere(162)
+    a, b, c = f[0]
+    mid = (x0[b] + x0[c]) / np.linalg.norm(x0[b] + x0[c])
+    x = np.vstack([x0, mid])
+    n = len(x0)
+    hanging = np.vstack([f[1:], [[a, b, n], [a, n, c]]])  # face 0 split, its neighbour not
+    q = R.mesh_quality(x, hanging)
+    assert not q.closed_oriented and not q.ok
+    with pytest.raises(ValueError):
+        reference_from_mesh(x, hanging)
+    flipped = f.copy()
+    flipped[5] = flipped[5, ::-1]
+    assert not R.mesh_quality(x0, flipped).ok
+    with pytest.raises(ValueError, match="unit sphere"):
+        reference_from_mesh(x0 * 1.01, f)
+
+
+def test_marking_rules():
+    g = R.adaptive_mesh(build_reference(642)).geometry
+    band = R.mark_band(g, AXIS, 0.3, 0.9)
+    polar = np.arccos(g.x0[g.faces].mean(1) @ AXIS / np.linalg.norm(g.x0[g.faces].mean(1), axis=1))
+    assert np.array_equal(band, (polar >= 0.3) & (polar <= 0.9)) and 0 < band.sum() < len(band)
+    v = int(np.argmax(g.x0 @ AXIS))
+    ring1 = R.mark_vertices(g, [v])
+    assert ring1.sum() == np.count_nonzero((g.faces == v).any(1))
+    assert R.mark_vertices(g, [v], rings=2).sum() > ring1.sum()
+    x = g.x0.copy()
+    x[v] *= 0.85
+    hinge = R.mark_hinge_angle(g, x, np.radians(15.0))
+    assert hinge.any() and not (hinge & ~R.mark_vertices(g, [v], rings=2)).any()
+    assert not R.mark_hinge_angle(g, g.x0, np.radians(15.0)).any()
+    curv = R.mark_curvature(g, x, 0.5)
+    assert curv.any() and not R.mark_curvature(g, g.x0, 0.5).any()  # sphere: c h = 2 h ~ 0.3
+    assert not R.above_edge_length(g, band, 1.0).any() and np.array_equal(R.above_edge_length(g, band, 0.0), band)
+
+
+@pytest.mark.parametrize("form", list(BENDING_FORMS))
+def test_rest_state_on_a_refined_sphere(refined, form):
+    """The midedge forms are exactly force-free at rest on any rest mesh (the rest hinge scalars
+    and metric are the mesh's own); the vertex (cotangent) forms are not: their cotangent mean
+    curvature is consistent only on regular meshes, and at the irregular vertices of a refinement's
+    transition (valence 5 and 7, 120 deg corners) it is off by up to 50 % (c from 1.15 to 3.08
+    instead of 2 on this mesh, measured). The residual force there is of order DeltaP_Landau
+    (7.8 x at fvk 9330, measured), against 2e-4 on an icosphere: a measured limit of those forms
+    on refined meshes (docs/refinement.md), stated here with its bound."""
+    mat = Material(9330, 0.5)
+    m = model_on(mat, refined.geometry, form)
+    g = m.geometry
+    E, gE, V, gV, _, _ = m.derivatives(g.x0, hessian=False)
+    lam = (gE @ gV) / (gV @ gV)
+    f = np.abs(gE - lam * gV).reshape(-1, 3).max(1) / g.vertex_areas() / mat.landau_pressure
+    if form.startswith("koiter"):
+        assert abs(E) < 1e-20 and np.abs(gE).max() < 1e-12
+    else:
+        assert 1.0 < f.max() < 10.0
+        assert np.median(f) < 2e-2  # the regular interior of the band and the untouched mesh
+
+
+@pytest.mark.parametrize("form", list(BENDING_FORMS))
+def test_every_energy_finite_differences_on_a_refined_mesh(refined, form):
+    """Assembled gradient and Hessian of the energy (stretching + bending) and of the volume
+    against central differences on the irregular refined mesh (valences 4-8, obtuse faces)."""
+    m = model_on(Material(2.0e4, 0.3), refined.geometry, form)
+    rng = np.random.default_rng(2)
+    x0 = m.geometry.x0
+    h = np.linalg.norm(x0[m.geometry.edges[:, 0]] - x0[m.geometry.edges[:, 1]], axis=1).min()
+    x = x0 * (1 + 0.03 * np.cos(3 * x0[:, :1])) + 0.1 * h * rng.standard_normal(x0.shape)
+    E, gE, V, gV, HE, HV = m.derivatives(x)
+    assert E == pytest.approx(m.energy(x), rel=1e-12) and V == pytest.approx(m.volume(x), rel=1e-14)
+    d = rng.standard_normal(x.size)
+    eps = 1e-6
+    xp, xm = x + eps * d.reshape(x.shape), x - eps * d.reshape(x.shape)
+    assert (m.energy(xp) - m.energy(xm)) / (2 * eps) == pytest.approx(gE @ d, rel=1e-6)
+    assert (m.volume(xp) - m.volume(xm)) / (2 * eps) == pytest.approx(gV @ d, rel=1e-6)
+    dp, dm = m.derivatives(xp, hessian=False), m.derivatives(xm, hessian=False)
+    fd = (dp[1] - dm[1]) / (2 * eps)
+    assert np.abs(fd - HE @ d).max() < 1e-6 * np.abs(fd).max()
+    fdv = (dp[3] - dm[3]) / (2 * eps)
+    assert np.abs(fdv - HV @ d).max() < 1e-6 * np.abs(fdv).max()
+
+
+def test_newton_relaxation_at_imposed_volume_on_a_refined_mesh():
+    """The Newton solver (gauge, inertia, KKT pattern) on a locally refined mesh: the pre-buckling
+    state at dV/V = 0.02 converges, is stable (one negative pivot: the volume constraint) and its
+    pressure is on the linear law (Quilliet 2012, sec. 3.1)."""
+    mat = Material(2000, 0.3)
+    m = model_on(mat, _band_refined(642, levels=1).geometry)
+    vt = m.volume0 * 0.98
+    eq = NewtonSolver(m).solve(m.project_volume(m.geometry.x0, vt), vt, np.random.default_rng(0))
+    assert eq.converged and eq.stable and eq.n_negative == 1
+    assert mat.linear_dv_over_v(-eq.lam / mat.landau_pressure) == pytest.approx(0.02, rel=0.05)
+
+
+def _dent_radius(u):
+    """Radius of a smooth, non-spherical surface over the unit direction u: a dimple,
+    rho = 1 - 0.3 exp(-(1 - u.AXIS) / 0.1) (volume reduced by ~ 5 %)."""
+    return 1.0 - 0.3 * np.exp(-(1.0 - u @ AXIS) / 0.1)
+
+
+def test_a_state_mapped_onto_the_fine_mesh_keeps_volume_and_energy():
+    """A state x = rho(x0) x0 on a smooth dimpled surface, mapped by one uniform refinement.
+    Midpoints keep the piecewise-flat surface, so the volume exactly, and sit on the chords:
+    their distance to the smooth surface is second order in the edge (ratio 3.7 from 162 to
+    642 coarse vertices, measured). The Hermite lift puts them on the surface to third order
+    (ratio 6.5, and 7.0 one level up, measured; 8 in the limit). The lifted state's energy on the
+    fine mesh is within a few percent of the coarse state's (36.13 against 35.65 kappa, 642 ->
+    2,562 vertices, measured), the midpoint state's is not (47.92: the fine rest hinges are
+    curved, the mapped ones flat, a bending energy of order kappa per refined area)."""
+    mat = Material(2000, 0.3)
+    dist = {False: [], True: []}
+    for n in (162, 642):
+        step = R.refine(R.adaptive_mesh(build_reference(n)), np.ones(2 * n - 4, bool))
+        x0 = step.coarse.geometry.x0
+        xc = _dent_radius(x0)[:, None] * x0
+        for lift in (False, True):
+            p = step.positions(xc, lift)[n:]
+            r = np.linalg.norm(p, axis=1)
+            dist[lift].append(np.abs(r - _dent_radius(p / r[:, None])).max())
+        mid, lifted = step.positions(xc), step.positions(xc, lift=True)
+        mc, mf = model_on(mat, step.coarse.geometry), model_on(mat, step.fine.geometry)
+        assert mf.volume(mid) == pytest.approx(mc.volume(xc), rel=1e-13)
+    assert dist[False][0] / dist[False][1] == pytest.approx(4.0, rel=0.15)
+    assert dist[True][0] / dist[True][1] > 5.5
+    e_c, e_mid, e_lift = mc.energy(xc), mf.energy(mid), mf.energy(lifted)
+    print(f"energy coarse {e_c:.4g}, fine midpoints {e_mid:.4g}, fine lifted {e_lift:.4g}")
+    assert e_lift == pytest.approx(e_c, rel=0.05)
+    assert abs(e_mid - e_c) > 3 * abs(e_lift - e_c)
+
+
+def test_refine_state_maps_positions_and_drops_the_continuation():
+    """refine_state maps a DeflationState's last two equilibria and keeps every other field (the
+    mesh-free ones are filled with markers, so the test follows state.py's fields)."""
+    coarse = R.adaptive_mesh(build_reference(162))
+    step = R.refine(coarse, R.mark_band(coarse.geometry, AXIS, 0.0, 0.6))
+    x0 = step.coarse.geometry.x0
+    given = {"x_last": 0.9 * x0, "x_prev": 0.95 * x0, "continuation": object()}
+    kwargs = {f.name: given.get(f.name, (f.name,)) for f in dataclasses.fields(DeflationState)
+              if f.default is dataclasses.MISSING or f.name in given}
+    state = DeflationState(**kwargs)
+    fine = R.refine_state(state, step, lift=True)
+    assert fine.x_last.shape == (step.fine.n_vertices, 3) and fine.continuation is None
+    assert np.allclose(fine.x_last, step.positions(state.x_last, True))
+    assert np.array_equal(fine.x_prev[:len(x0)], state.x_prev)
+    assert all(getattr(fine, k) == v for k, v in kwargs.items() if k not in given)
+
+
+def test_resolution_check():
+    """Resolved: no folded faces, hinges below RESOLVED_HINGE_DEG, energy change < 1 % and the
+    same W one level up; each criterion can fail on its own."""
+    g = build_reference(642)
+    w = lambda geom, x: 0  # noqa: E731
+    fine = (g, g.x0, 100.5)
+    ok = R.resolution(g, g.x0, 100.0, fine=fine, winding=w)
+    assert ok.ok and ok.folded_edges == 0 and ok.max_hinge_deg < 10.0 and ok.energy_change == pytest.approx(0.005)
+    assert not R.resolution(g, g.x0, 100.0).ok  # no finer state: not known to be resolved
+    assert not R.resolution(g, g.x0, 100.0, fine=(g, g.x0, 102.0), winding=w).ok
+    counts = iter((5, 6))
+    assert not R.resolution(g, g.x0, 100.0, fine=fine, winding=lambda geom, x: next(counts)).ok
+    assert not R.resolution(g, g.x0, 100.0, fine=fine, winding=w, hinge_bound_deg=5.0).ok
+    x = g.x0.copy()
+    x[0] = -0.5 * x[0]  # a vertex pushed through the shell: its faces fold
+    folded = R.resolution(g, x, 100.0, fine=fine, winding=w)
+    assert folded.folded_edges > 0 and not folded.ok
