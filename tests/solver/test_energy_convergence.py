@@ -205,16 +205,42 @@ def test_energies_on_locally_refined_meshes(shape):
     the sum. The Koiter midedge energy does not converge at second order there: measured relative
     errors +3.4, +3.5, +2.2 % (ellipsoid) and -1.3, +2.4, +2.0 % (perturbed sphere) at 691,
     2,758 and 11,026 vertices, +1.2 % for both at 44,098 (slow test), i.e. first order at best
-    over the last levels. Our reading: the midedge shape operator is consistent only to O(h) on
-    an irregular triangle (its O(h^2) on the icosphere comes from the near-symmetric neighbours
-    of a regular mesh), and the refined family keeps a fixed area of irregular triangles. So
-    the energy-change criterion of a resolved state (refine.RESOLVED_ENERGY_REL, 1 %) is of the
-    size of this error: docs/refinement.md. Asserted: the bound 5 % and a slope below 1.2."""
+    over the last levels. Why: test_koiter_density_is_inconsistent_at_transition_faces (an O(1)
+    error of the energy density on the faces whose neighbours are irregular, on an area that
+    shrinks like h). So the energy-change criterion of a resolved state
+    (refine.RESOLVED_ENERGY_REL, 1 %) is of the size of this error: docs/refinement.md.
+    Asserted: the bound 5 % and a slope below 1.2."""
     err, slope = convergence(shape, locally_refined(3), "locally refined")
     for k in ("stretch", "volume", "vertex", "vertex-perp"):
         assert slope[k] > 1.8, (k, slope[k])
     assert np.abs(err["koiter"]).max() < 0.05 and slope["koiter"] < 1.2
     assert np.abs(err["koiter"][-1]) > 0.01  # not converged at second order: still > 1 %
+
+
+def test_koiter_density_is_inconsistent_at_transition_faces():
+    """Where the Koiter error on refined meshes comes from: a uniformly scaled sphere x = 1.01 x0,
+    whose continuum Koiter energy is 4 pi kappa (1 + nu) (0.01)^2 with a uniform density. On the
+    locally refined family the per-face density (1/2 ds K ds / A0) is that density on the faces
+    of the regular patches (median 0.996-0.999 of it) but 0.12-4.6 times it on the faces at the
+    transitions, at every level (measured): the midedge-average shape operator, built from the
+    normalised means of the two face normals at each edge, is exact for a quadratic surface only
+    when a face's neighbours are arranged symmetrically (a regular tiling, as the icosphere's
+    away from its 12 five-fold vertices). Red refinement makes the interior of each patch regular
+    again, so the inconsistent faces lie along the patch boundaries, an area O(h): the total
+    error falls at first order (+5.6, +4.0, +2.3 % measured at 691, 2,758, 11,026 vertices)."""
+    ratios, totals = [], []
+    for g in locally_refined(3):
+        m = model_on(MATERIAL, g)
+        ds = 0.01 * m.s0  # s = 1.01 s0: hinge angles unchanged, heights scaled
+        density = 0.5 * np.einsum("fa,fab,fb->f", ds, m.K_bend, ds) / m.area0
+        exact = (1 + MATERIAL.poisson) * 0.01**2  # 4 pi kappa (1 + nu) (0.01)^2 over 4 pi
+        ratios.append(density / exact)
+        totals.append(bending.energy(1.01 * g.x0, g.stencil, m.s0, m.K_bend) / (4 * np.pi * exact) - 1)
+    print("Koiter scaling error on the locally refined family:", " ".join(f"{t:+.3g}" for t in totals))
+    for r in ratios:
+        assert abs(np.median(r) - 1) < 5e-3 and r.min() < 0.3 and r.max() > 4.0  # O(1), not shrinking
+    assert totals[0] > totals[1] > totals[2] > 0.01
+    assert 1.3 < totals[1] / totals[2] < 2.5  # first order
 
 
 @pytest.mark.slow

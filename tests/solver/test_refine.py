@@ -254,3 +254,38 @@ def test_resolution_check():
     x[0] = -0.5 * x[0]  # a vertex pushed through the shell: its faces fold
     folded = R.resolution(g, x, 100.0, fine=fine, winding=w)
     assert folded.folded_edges > 0 and not folded.ok
+
+
+@pytest.mark.slow
+def test_a_dimpled_equilibrium_refined_at_its_rim_and_relaxed_again():
+    """The hook a deflation needs (docs/refinement.md): a one-dimple equilibrium (fvk 2000,
+    nu 0.3, dV/V 0.15, 642 vertices), refined in a band about its rim, mapped (midpoints or
+    lifted), relaxed at the same dV/V of the fine mesh's own rest volume: both maps reach the same
+    stable equilibrium, its energy within 10 % of the coarse one's (+4.9 % measured) and its
+    pressure within 3 % (0.2202 and 0.2181 DeltaP_Landau); the lifted map starts closer (energy
+    +12 % against +54 %). About a minute on the loaded 2-core machine (the coarse solve from an
+    inverted cap: 77 iterations)."""
+    mat = Material(2000, 0.3)
+    mesh = R.adaptive_mesh(build_reference(642))
+    mc = model_on(mat, mesh.geometry)
+    x = mc.geometry.x0.copy()
+    cap = x[:, 2] > np.cos(0.6)
+    x[cap, 2] = 2 * np.cos(0.6) - x[cap, 2]  # the cap above polar angle 0.6 inverted
+    dv = 0.15
+    vt = mc.volume0 * (1 - dv)
+    eq = NewtonSolver(mc).solve(mc.project_volume(x, vt), vt, np.random.default_rng(0))
+    assert eq.converged and eq.stable
+    step = R.refine(mesh, R.mark_band(mesh.geometry, [0.0, 0.0, 1.0], 0.3, 1.0))
+    mf = model_on(mat, step.fine.geometry)
+    vtf = mf.volume0 * (1 - dv)
+    start, end = {}, {}
+    for lift in (False, True):
+        y = step.positions(eq.x, lift)
+        start[lift] = mf.energy(y) / mc.energy(eq.x) - 1
+        ef = NewtonSolver(mf).solve(mf.project_volume(y, vtf), vtf, np.random.default_rng(0))
+        assert ef.converged and ef.stable and ef.n_negative == 1
+        end[lift] = (mf.energy(ef.x), ef.lam)
+    assert end[True][0] == pytest.approx(end[False][0], rel=1e-8)
+    assert end[True][0] == pytest.approx(mc.energy(eq.x), rel=0.10)
+    assert end[True][1] == pytest.approx(eq.lam, rel=0.03)
+    assert 0 < start[True] < start[False] / 2
