@@ -31,7 +31,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from .energy import bending
-from .mesh import ReferenceGeometry, connectivity, folded_edge_count, hinge_angles, reference_from_mesh
+from .mesh import (REST_RADIUS_TOL, ReferenceGeometry, connectivity, folded_edge_count, hinge_angles,
+                   reference_from_mesh)
 
 #: A state is resolved only if no hinge turns by more than this (degrees). A hinge angle theta is
 #: the edge length over the local radius of curvature; the midedge normals of the Koiter energy and
@@ -119,7 +120,7 @@ def _face_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return edges, inv.reshape(len(faces), 3)
 
 
-def closure(faces: np.ndarray, face_edge: np.ndarray, marked_edges: np.ndarray) -> np.ndarray:
+def closure(face_edge: np.ndarray, marked_edges: np.ndarray) -> np.ndarray:
     """The conforming closure of a set of marked edges: the refinement edge (local edge 0) of
     every face with a marked edge is marked too, until no face changes."""
     marked = np.asarray(marked_edges, bool).copy()
@@ -141,7 +142,7 @@ def refine(mesh: AdaptiveMesh, marked_faces: np.ndarray) -> Refinement:
     edges, fe = _face_edges(f)
     seed = np.zeros(len(edges), bool)
     seed[fe[marked_faces].ravel()] = True
-    marked = closure(f, fe, seed)
+    marked = closure(fe, seed)
     n = g.n_vertices
     mid = np.full(len(edges), -1, np.int64)
     mid[marked] = n + np.arange(int(marked.sum()))
@@ -160,8 +161,8 @@ def _split(f: np.ndarray, m: np.ndarray, gen: np.ndarray) -> tuple[np.ndarray, n
     s = m >= 0
     keep = ~s[:, 0]
     green = s[:, 0] & ~s[:, 1] & ~s[:, 2]
-    blue2 = s[:, 0] & ~s[:, 1] & s[:, 2]   # refinement edge and (v0, v1)
-    blue1 = s[:, 0] & s[:, 1] & ~s[:, 2]   # refinement edge and (v2, v0)
+    blue01 = s[:, 0] & ~s[:, 1] & s[:, 2]  # refinement edge and (v0, v1)
+    blue20 = s[:, 0] & s[:, 1] & ~s[:, 2]  # refinement edge and (v2, v0)
     red = s.all(axis=1)
     out, gens = [f[keep]], [gen[keep]]
 
@@ -171,10 +172,10 @@ def _split(f: np.ndarray, m: np.ndarray, gen: np.ndarray) -> tuple[np.ndarray, n
             gens.append(gen[mask] + dg)
 
     add(green, 1, (m0, v0, v1), (m0, v2, v0))
-    add(blue2, 1, (m0, v2, v0))
-    add(blue2, 2, (m2, m0, v0), (m2, v1, m0))
-    add(blue1, 1, (m0, v0, v1))
-    add(blue1, 2, (m1, m0, v2), (m1, v0, m0))
+    add(blue01, 1, (m0, v2, v0))
+    add(blue01, 2, (m2, m0, v0), (m2, v1, m0))  # the green child (m0, v0, v1) bisected at (v0, v1)
+    add(blue20, 1, (m0, v0, v1))
+    add(blue20, 2, (m1, m0, v2), (m1, v0, m0))  # the green child (m0, v2, v0) bisected at (v2, v0)
     add(red, 2, (v0, m2, m1), (m2, v1, m0), (m1, m0, v2), (m0, m1, m2))
     return np.concatenate(out), np.concatenate(gens)
 
@@ -247,7 +248,7 @@ class MeshQuality:
     def ok(self) -> bool:
         """A closed, outward, manifold sphere (Euler characteristic 2) on the unit sphere."""
         return (self.closed_oriented and self.vertex_manifold and self.outward and self.euler == 2
-                and self.radius_error <= 1e-12 and self.min_angle_deg > 0.0)
+                and self.radius_error <= REST_RADIUS_TOL and self.min_angle_deg > 0.0)
 
 
 def mesh_quality(x0: np.ndarray, faces: np.ndarray) -> MeshQuality:
