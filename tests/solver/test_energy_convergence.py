@@ -68,6 +68,21 @@ def _perturbed(x, u=None, v=None):
 
 SHAPES = {"ellipsoid": _ellipsoid, "perturbed sphere": _perturbed}
 
+DIMPLE_AXIS = np.array([0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
+
+
+def _dimple(x, u=None, v=None):
+    """A smooth dimple: x -> (1 + g(x)) x, g = -0.3 exp(-(1 - x.a) / 0.1) (depth 0.3 R, width
+    ~0.5 rad about the axis a; the shell is the rest sphere beyond ~0.9 rad)."""
+    g = -0.3 * np.exp(-(1.0 - x @ DIMPLE_AXIS) / 0.1)
+    dg = g[..., None] * DIMPLE_AXIS / 0.1
+    dot = lambda a, b: np.einsum("...i,...i->...", a, b)[..., None]  # noqa: E731
+    if u is None:
+        return (1 + g)[..., None] * x
+    if v is None:
+        return (1 + g)[..., None] * u + dot(dg, u) * x
+    return dot(dg, u) * v + dot(dg, v) * u + (g[..., None] * dot(u, DIMPLE_AXIS) * dot(v, DIMPLE_AXIS) / 0.01) * x
+
 
 # -- continuum energies by quadrature -------------------------------------------------------------
 
@@ -167,15 +182,16 @@ def convergence(shape, meshes, label="icosphere"):
 def test_quadrature_is_exact_on_the_sphere_and_converged():
     """The continuum reference itself: zero strain and bending on the rest sphere, the vertex
     form 4 pi (1 - nu) and the volume 4 pi / 3 there; the ellipsoid's volume 4 pi abc / 3; and
-    the perturbed sphere's values unchanged (1e-10) by a finer rule."""
+    the perturbed sphere's and the dimple's values unchanged (1e-10) by a finer rule."""
     sphere = continuum(lambda x, u=None, v=None: x if u is None else (u if v is None else 0 * x))
     assert abs(sphere["stretch"]) < 1e-20 and abs(sphere["koiter"]) < 1e-20
     assert sphere["vertex"] == pytest.approx(4 * np.pi * (1 - MATERIAL.poisson), rel=1e-12)
     assert sphere["volume"] == pytest.approx(4 * np.pi / 3, rel=1e-12)
     assert continuum(_ellipsoid)["volume"] == pytest.approx(4 * np.pi * ELLIPSOID.prod() / 3, rel=1e-12)
-    coarse, fine = continuum(_perturbed), continuum(_perturbed, n_theta=240, n_phi=480)
-    for k in coarse:
-        assert coarse[k] == pytest.approx(fine[k], rel=1e-10)
+    for shape in (_perturbed, _dimple):
+        coarse, fine = continuum(shape), continuum(shape, n_theta=240, n_phi=480)
+        for k in coarse:
+            assert coarse[k] == pytest.approx(fine[k], rel=1e-10)
 
 
 @pytest.mark.parametrize("shape", list(SHAPES))
@@ -241,6 +257,43 @@ def test_koiter_density_is_inconsistent_at_transition_faces():
         assert abs(np.median(r) - 1) < 5e-3 and r.min() < 0.3 and r.max() > 4.0  # O(1), not shrinking
     assert totals[0] > totals[1] > totals[2] > 0.01
     assert 1.3 < totals[1] / totals[2] < 2.5  # first order
+
+
+def _band_family(lo, hi, levels):
+    """The 642-vertex icosphere refined ``levels`` times in the band [lo, hi] about the dimple's
+    axis (each level refines the band of the previous mesh again: nested transitions)."""
+    m = refine.adaptive_mesh(build_reference(642))
+    out = []
+    for _ in range(levels):
+        m = refine.refine(m, refine.mark_band(m.geometry, DIMPLE_AXIS, lo, hi)).fine
+        out.append(m.geometry)
+    return out
+
+
+def test_koiter_error_depends_on_where_the_transitions_lie():
+    """The Koiter error of a dimpled shape (``_dimple``) on locally refined meshes, by where the
+    refinement's transitions lie (measured, relative errors at 1, 2, 3 levels):
+
+    - band 0-1.0 rad (the whole dimple, transitions on the undeformed sphere outside it): -1.2 %,
+      -0.05 %, +0.19 % at 1,135, 3,034, 10,371 vertices, as good as the uniform 10,242-vertex
+      icosphere (-0.21 %);
+    - band 0.2-0.6 rad (across the rim only, transitions inside the dimple): +8.9 %, +14.8 %,
+      +23.9 % at 838, 1,546, 4,176 vertices: refining makes it worse, each level adding one more
+      transition where the bending energy density is large.
+    The vertex form stays within 1.5 % on all of them (it is consistent on irregular meshes,
+    test_energies_on_locally_refined_meshes). So a refinement for the Koiter form must put its
+    transitions where the shell has kept its rest curvature (docs/refinement.md)."""
+    ref = continuum(_dimple)
+    rows = {"whole dimple": _band_family(0.0, 1.0, 2), "rim only": _band_family(0.2, 0.6, 2)}
+    err = {}
+    for name, meshes in rows.items():
+        err[name] = [(discrete(_dimple, g)[1]["koiter"] - ref["koiter"]) / ref["koiter"] for g in meshes]
+        vertex = [(discrete(_dimple, g)[1]["vertex"] - ref["vertex"]) / ref["vertex"] for g in meshes]
+        print(f"dimple, band {name}: Koiter " + " ".join(f"{e:+.3g}" for e in err[name])
+              + ", vertex form " + " ".join(f"{e:+.3g}" for e in vertex))
+        assert np.all(np.abs(vertex) < 0.015)
+    assert abs(err["whole dimple"][1]) < abs(err["whole dimple"][0]) < 0.015
+    assert 0.05 < err["rim only"][0] < err["rim only"][1]
 
 
 @pytest.mark.slow
