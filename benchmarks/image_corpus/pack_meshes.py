@@ -1,0 +1,62 @@
+"""Pack the meshes of `shellinfer simulate` runs into aligned, compressed npz files for the corpus.
+
+Run: python benchmarks/image_corpus/pack_meshes.py --fvk G --poisson NU RUN_DIR [--out meshes/]
+Each RUN_DIR/meshes/step*_dv*.ply becomes fvk{G}_nu{NU}_v{N}_dv{X}.npz holding float32 vertices (R = 1,
+sphere centre at the origin, depression axis +z: geometry.align_mesh, then the normal of the crest's
+plane: truth.rim_plane_axis), int32 faces, dv_over_v (from the
+enclosed volume against RUN_DIR/meshes/rest.ply, whose vertices also pick the undeformed side), the sphere radius before scaling, fvk, nu, and the examiner's count (truth.count_folds: truth_state,
+truth_folds, truth_folds_curvature, truth_rim_radius, truth_modulation).
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import numpy as np  # noqa: E402
+import trimesh  # noqa: E402
+
+import geometry as G  # noqa: E402
+import truth as T  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+UNCOUNTED_DV = 0.05  # a volume deficit this large with no crest found: the count failed (not used)
+
+
+def pack_run(run_dir, fvk, nu, out_dir):
+    rest = trimesh.load(os.path.join(run_dir, "meshes", "rest.ply"), process=False)
+    written = []
+    for path in sorted(glob.glob(os.path.join(run_dir, "meshes", "step*_dv*.ply"))):
+        m = trimesh.load(path, process=False)
+        v, f, radius, dv, dimple = G.align_mesh(m.vertices, m.faces, rest.vertices, path)
+        if dimple:
+            v = T.rim_plane_axis(v, f).astype(np.float32)
+        name = f"fvk{fvk:g}_nu{nu:g}_v{len(v)}_dv{dv:.3f}.npz"
+        c = T.count_folds(v, f, subdivide=T.SUBDIVIDE)
+        state = "uncounted" if c.state == "spherical" and dv > UNCOUNTED_DV else c.state
+        np.savez_compressed(os.path.join(out_dir, name), vertices=v, faces=f, dv_over_v=dv,
+                            radius=radius, fvk=fvk, nu=nu, source=os.path.basename(path),
+                            truth_state=state, truth_folds=c.folds, truth_folds_curvature=c.folds_curvature,
+                            truth_rim_radius=c.rim_radius, truth_modulation=c.modulation)
+        written.append(name)
+    return written
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("run_dir")
+    ap.add_argument("--fvk", type=float, required=True)
+    ap.add_argument("--poisson", type=float, required=True)
+    ap.add_argument("--out", default=os.path.join(HERE, "meshes"))
+    args = ap.parse_args()
+    os.makedirs(args.out, exist_ok=True)
+    for name in pack_run(args.run_dir, args.fvk, args.poisson, args.out):
+        print(name)
+
+
+if __name__ == "__main__":
+    main()
