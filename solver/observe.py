@@ -37,6 +37,14 @@ from scipy.sparse.csgraph import connected_components
 from .energy import bending
 from .energy.volume import volume as enclosed_volume
 from .mesh import axis_frame, connectivity, folded_edge_count, hinge_angles
+from .rim_corners import RimCorners, count_rim_corners
+
+#: A band face is on the rim's ridge when its squared mean curvature is at least this fraction of
+#: the largest in its azimuth bin.
+RIDGE_FRACTION = 0.5
+OUTLINE_LEVELS = (0.1, 0.2, 0.35, 0.5)
+CURVATURE_LEVELS = (-1.0, -0.5, 0.0)
+EDGE_NOISE = 3.0
 
 
 @dataclass(frozen=True)
@@ -52,6 +60,9 @@ class ShapeObservation:
     depth_over_r: float
     axis: tuple
     sphere_radius: float
+    folds_sd: float = 0.0           # sd of W given polygonal (rim_corners: from the corners' evidence)
+    p_polygonal: float = 0.0        # P(the rim has >= 3 corners)
+    corner_azimuths: tuple = ()     # azimuths of the s-cones about the axis frame (mesh.axis_frame), rad
 
 
 def _fit_sphere(p: np.ndarray) -> tuple[np.ndarray, float]:
@@ -71,8 +82,7 @@ def _rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over_r: float,
-                  face_curvature: np.ndarray | None = None, snr_threshold: float = 6.0,
-                  min_amplitude: float = 0.01, x_rest: np.ndarray | None = None) -> ShapeObservation:
+                  face_curvature: np.ndarray | None = None, x_rest: np.ndarray | None = None) -> ShapeObservation:
     """``x_rest``: the rest positions in the same (gauge-fixed) frame, when known.
 
     Without it the depressed region is geometric: r < R_fit - delta from the fitted outer
@@ -147,7 +157,139 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
     z = q @ axis
     rho = np.hypot(q @ e1, q @ e2)
     phi = np.arctan2(q @ e2, q @ e1)
-    # Rim band: faces touching the region boundary and their neighbours' ring.
+    rim = _rim_curve(x, faces, edges, c, (axis, e1, e2), dimple, face_curvature)
+    if rim is None:
+        return none
+    phi_bin, rho_bin, z_bin = rim
+    th_bin = np.arctan2(rho_bin, z_bin)
+    r_rim = float(rho_bin.mean())
+    # Opening angle: the rim's mean polar angle (asin(r_rim / R) is ill-conditioned near the equator).
+    theta = float(th_bin.mean())
+    # Depth: from the undeformed sphere's pole (z = R) to the bottom of the depression.
+    near_axis = main & (rho < 0.3 * max(r_rim, 1e-6))
+    z_bottom = float(z[near_axis].min() if near_axis.any() else z[main].min())
+    depth = (R - z_bottom) / R
+    if n_dimples > 1:
+        return ShapeObservation("multi", n_dimples, 0, 0, 0.0, 0.0, r_rim / R, theta, depth, tuple(axis), R)
+    # W: the corners of the rim seen along the axis, the rim as its polar angle per azimuth (an
+    # azimuthal-equidistant map: no foreshortening up to and past the equator).
+    seeds = (main, outer & ~dimple)
+    if face_curvature is not None:
+        # Vertex mean curvature (mean over the faces around each vertex), in units of 1/R.
+        vc = np.bincount(faces.ravel(), weights=np.repeat(face_curvature, 3), minlength=n)
+        vc /= np.maximum(np.bincount(faces.ravel(), minlength=n), 1)
+        outline = _depression_outline(x, edges, c, (axis, e1, e2), vc * R, CURVATURE_LEVELS, seeds, R)
+    else:
+        outline = _depression_outline(x, edges, c, (axis, e1, e2), resid / delta, [-f for f in OUTLINE_LEVELS],
+                                      seeds, R)
+    if outline is None:
+        return ShapeObservation("axisymmetric", 1, 0, 0, 0.0, 0.0, r_rim / R, theta, depth, tuple(axis), R)
+    rc = count_rim_corners(outline[0], outline[1], noise_floor=outline[2])
+    return ShapeObservation(
+        "polygonal" if rc.folds else "axisymmetric", 1, rc.folds, rc.folds_candidate, _corner_snr(rc),
+        _rim_convexity(rho_bin, z_bin, rc.folds_candidate), r_rim / R, theta, depth, tuple(axis), R,
+        folds_sd=rc.folds_sd, p_polygonal=rc.p_polygonal, corner_azimuths=rc.corner_azimuths)
+
+
+def _corner_snr(rc: RimCorners) -> float:
+    """Median prominence of the W most prominent corners over the rim's noise sd (0 without corners)."""
+    if rc.folds_candidate == 0:
+        return 0.0
+    top = np.sort(np.asarray(rc.prominences))[::-1][:rc.folds_candidate]
+    return float(np.median(top) / max(rc.noise, 1e-12))
+
+
+def _rim_convexity(rho_bin: np.ndarray, z_bin: np.ndarray, m: int) -> float:
+    """a_m m^2 / r_rim, a_m the rim's mode-m amplitude in the meridian plane, sqrt(a_rho^2 + a_z^2):
+    a sine undulation of the rim seen face-on loses convexity above 1 (Quilliet 2012, sec. 4.1)."""
+    if m == 0 or m >= len(rho_bin) // 2:
+        return 0.0
+    nb = len(rho_bin)
+    a_m = np.hypot(np.abs(np.fft.rfft(rho_bin)[m]), np.abs(np.fft.rfft(z_bin)[m])) * 2 / nb
+    return float(a_m * m**2 / rho_bin.mean())
+
+
+def _component_containing(region: np.ndarray, seed: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """The vertices of ``region`` connected (through region edges) to a vertex of ``seed & region``."""
+    n = len(region)
+    e = edges[region[edges[:, 0]] & region[edges[:, 1]]]
+    adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    _, labels = connected_components(adj, directed=False)
+    keep = np.unique(labels[seed & region])
+    return region & np.isin(labels, keep)
+
+
+def _outline_at(x, edges, c, frame, field, level, seeds, R, nb):
+    """Outermost stereographic radius per azimuth bin (NaN where empty) of the level set field = level
+    between the component of {field < level} holding the depressed vertices and the component of
+    {field >= level} holding the undeformed ones (``seeds``: the two masks; linear interpolation along
+    the edges joining them), with the mean length and face-on radius of those edges. Choosing the
+    boundary by its two sides, not by radius, keeps a deep state's inverted cap, whose bottom lies
+    near the projection point, out of the outline."""
+    axis, e1, e2 = frame
+    a, b = edges[:, 0], edges[:, 1]
+    inside = _component_containing(field < level, seeds[0], edges)
+    outside = _component_containing(field >= level, seeds[1], edges)
+    leave = (inside[a] & outside[b]) | (inside[b] & outside[a])
+    ia, ib = a[leave], b[leave]
+    if len(ia) < 8:
+        return np.full(nb, np.nan), 0.0, 1.0
+    t = np.clip((level - field[ia]) / (field[ib] - field[ia] + 1e-300), 0.0, 1.0)
+    p = x[ia] + t[:, None] * (x[ib] - x[ia]) - c
+    phi = np.arctan2(p @ e2, p @ e1)
+    rho = np.hypot(p @ e1, p @ e2)
+    r = rho / np.maximum(R + p @ axis, 1e-6 * R)
+    bins = ((phi + np.pi) / (2 * np.pi) * nb).astype(int) % nb
+    # Per bin the point farthest from the axis: a deep state's inverted walls hang inside the rim
+    # (smaller rho) but below it, where r = rho / (R + z) would put them outside.
+    order = np.lexsort((rho, bins))
+    last = order[np.r_[bins[order][1:] != bins[order][:-1], True]]
+    out = np.full(nb, np.nan)
+    out[bins[last]] = r[last]
+    h = float(np.linalg.norm(x[ia] - x[ib], axis=1).mean())
+    return out, h, float(rho.mean())
+
+
+def _depression_outline(x, edges, c, frame, field, levels, seeds, R):
+    """The depression's outline seen along the axis as (phi, r, noise floor) per azimuth bin, or None.
+
+    The outline is the level set of a vertex field (the mean curvature: the inverted cap is concave,
+    its rim convex, and the concave region's tips are the s-cones) at ``levels``, around the
+    component below the level that holds the seed (the depressed vertices); per azimuth bin its
+    outermost point. r is the stereographic radius rho / (R + z) from the undeformed pole's antipode
+    (conformal: a polygon's corners keep their angles; a point inside the sphere, on a chord between
+    two s-cones, maps inward, so a rim of straight sides shows its corners at any depth, the equator
+    included). Each level's outline is normalised by its mean radius and the levels averaged
+    (interpolation errors average out, the corners do not). Noise floor: a level set interpolated
+    linearly along edges of length h on a surface of curvature ~1/R is misplaced by ~h^2 / R
+    (EDGE_NOISE h^2 / R, relative to the face-on radius)."""
+    nb = int(np.clip(np.count_nonzero(np.diff(seeds[0][edges], axis=1)) // 2, 16, 192))
+    profiles, floors = [], []
+    for level in levels:
+        r, h, rho = _outline_at(x, edges, c, frame, field, level, seeds, R, nb)
+        if np.count_nonzero(np.isfinite(r)) >= 8:
+            profiles.append(r / np.nanmean(r))
+            floors.append(EDGE_NOISE * h**2 / (R * rho))  # relative: dr / r = d rho / rho
+    if not profiles:
+        return None
+    prof = np.array(profiles)
+    counts = np.isfinite(prof).sum(0)
+    ok = counts > 0
+    stack = np.where(ok, np.nansum(prof, axis=0) / np.maximum(counts, 1), np.nan)
+    phi = (np.arange(nb) + 0.5) * (2 * np.pi / nb) - np.pi
+    return phi[ok], stack[ok], float(np.mean(floors))
+
+
+def _rim_curve(x, faces, edges, c, frame, dimple, face_curvature):
+    """The rim ridge as (phi, rho, z) per azimuth bin about the axis, or None.
+
+    Band: the vertices within a few rings of the depressed region's boundary. Per azimuth bin the
+    ridge is where the squared (positive) mean curvature peaks: the weighted mean position of the
+    band's faces whose weight is at least RIDGE_FRACTION of the bin's largest (a centroid over the
+    whole band is pulled inward at the s-cones by the folds' own curvature, which flattens the
+    corners the fold count rests on). Without curvature, the band's mean position."""
+    axis, e1, e2 = frame
+    n = len(x)
     boundary = np.zeros(n, bool)
     cut = dimple[edges[:, 0]] != dimple[edges[:, 1]]
     boundary[edges[cut].ravel()] = True
@@ -159,13 +301,12 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
 
     for _ in range(2):  # grow by two rings: the fold ridge lies just inside the boundary
         grow_ring()
+    nb = int(np.clip(boundary.sum(), 24, 192))
     for extra in range(7):
         band_faces = np.nonzero(in_band[faces].all(1))[0]
         fc = x[faces[band_faces]].mean(1) - c
-        f_rho = np.hypot(fc @ e1, fc @ e2)
         f_phi = np.arctan2(fc @ e2, fc @ e1)
         w = (np.ones(len(band_faces)) if face_curvature is None else face_curvature[band_faces].clip(0) ** 2)
-        nb = int(np.clip(len(band_faces) // 12, 16, 96))
         bins = ((f_phi + np.pi) / (2 * np.pi) * nb).astype(int) % nb
         wsum = np.bincount(bins, weights=w, minlength=nb)
         if (wsum > 0).sum() >= 8 or extra == 6:
@@ -175,54 +316,23 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
         # delta 0.44 R, 14 of 1,462 band faces convex). Widen the band ring by ring (at most 6)
         # until it reaches the rim's ridge; until solver 0.6.1 such a state read `spherical`.
         grow_ring()
-    rho_bin = np.bincount(bins, weights=w * f_rho, minlength=nb) / np.maximum(wsum, 1e-300)
-    # The rim as a curve in the meridian planes, (rho, z) per azimuth: its face-on radius alone
-    # hides an undulation near the equator, where the rim moves along z (d rho = cos(theta) R d theta).
-    f_z = fc @ axis
-    z_bin = np.bincount(bins, weights=w * f_z, minlength=nb) / np.maximum(wsum, 1e-300)
+    wmax = np.zeros(nb)
+    np.maximum.at(wmax, bins, w)
+    w = np.where(w >= RIDGE_FRACTION * wmax[bins], w, 0.0)
+    wsum = np.bincount(bins, weights=w, minlength=nb)
     ok = wsum > 0
     if ok.sum() < 8:
-        return none
-    centers = (np.arange(nb) + 0.5) / nb * 2 * np.pi - np.pi
-    rho_bin = np.interp(centers, centers[ok], rho_bin[ok], period=2 * np.pi)
-    z_bin = np.interp(centers, centers[ok], z_bin[ok], period=2 * np.pi)
-    th_bin = np.arctan2(rho_bin, z_bin)
-    r_rim = float(rho_bin.mean())
-    # Opening angle: the rim's mean polar angle (asin(r_rim / R) is ill-conditioned near the equator).
-    theta = float(th_bin.mean())
-    # Depth: from the undeformed sphere's pole (z = R) to the bottom of the depression.
-    near_axis = main & (rho < 0.3 * max(r_rim, 1e-6))
-    z_bottom = float(z[near_axis].min() if near_axis.any() else z[main].min())
-    depth = (R - z_bottom) / R
-    if n_dimples > 1:
-        return ShapeObservation("multi", n_dimples, 0, 0, 0.0, 0.0, r_rim / R, theta, depth, tuple(axis), R)
-    # Fold count: depth undulation inside the rim, against the axisymmetric mean profile.
-    ann = main & (rho > 0.45 * r_rim) & (rho < 0.9 * r_rim)
-    m_max = int(min(40, nb // 2 - 1))
-    snr, m_star, conv, rel_amp = 0.0, 0, 0.0, 0.0
-    if ann.sum() > 4 * m_max:
-        nr = 12
-        rb = np.clip(((rho[ann] / r_rim - 0.45) / 0.45 * nr).astype(int), 0, nr - 1)
-        zmean = np.bincount(rb, weights=z[ann], minlength=nr) / np.maximum(np.bincount(rb, minlength=nr), 1)
-        dz = z[ann] - zmean[rb]
-        ms = np.arange(1, m_max + 1)
-        spec = np.abs(np.exp(-1j * np.outer(ms, phi[ann])) @ dz) / ann.sum()
-        cand = spec[1:]  # m >= 2 (m = 1 is a tilt of the axis estimate)
-        k = int(np.argmax(cand))
-        m_star = k + 2
-        snr = float(cand[k] / (np.median(cand) + 1e-300))
-        # Rim outline spectrum: the mode must stand out of the outline's own noise floor.
-        # Amplitude of the rim's displacement in the meridian plane, sqrt(a_rho^2 + a_z^2): the
-        # face-on amplitude for shallow rims, not suppressed near the equator.
-        rim_spec = np.hypot(np.abs(np.fft.rfft(rho_bin)), np.abs(np.fft.rfft(z_bin))) * 2 / nb
-        a_w = rim_spec[m_star] if m_star < len(rim_spec) else 0.0
-        floor = np.median(rim_spec[2:m_max + 1]) + 1e-12 * r_rim
-        snr = float(min(snr, a_w / floor))
-        conv = float(a_w * m_star**2 / r_rim)
-        rel_amp = float(a_w / r_rim)
-    polygonal = m_star >= 3 and snr > snr_threshold and rel_amp >= min_amplitude
-    return ShapeObservation("polygonal" if polygonal else "axisymmetric", 1, m_star if polygonal else 0,
-                            m_star, snr, conv, r_rim / R, theta, depth, tuple(axis), R)
+        return None
+    f_rho = np.hypot(fc @ e1, fc @ e2)
+    f_z = fc @ axis
+    # The rim as a curve in the meridian planes, (rho, z) per azimuth: its face-on radius alone
+    # hides an undulation near the equator, where the rim moves along z (d rho = cos(theta) R d theta).
+    rho_bin = np.bincount(bins, weights=w * f_rho, minlength=nb)[ok] / wsum[ok]
+    z_bin = np.bincount(bins, weights=w * f_z, minlength=nb)[ok] / wsum[ok]
+    # Bin azimuths as circular means (a bin straddling -pi would average to 0).
+    phi_bin = np.angle(np.bincount(bins, weights=w * np.cos(f_phi), minlength=nb)[ok]
+                       + 1j * np.bincount(bins, weights=w * np.sin(f_phi), minlength=nb)[ok])
+    return phi_bin, rho_bin, z_bin
 
 
 @dataclass(frozen=True)

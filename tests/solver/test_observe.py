@@ -1,5 +1,6 @@
 """Shape observables on exact procedural shapes: a sphere, an inverted (mirrored) cap, and a
-mirrored cap whose opening angle is modulated with W lobes (polygonal rim)."""
+mirrored cap whose opening angle is modulated with W lobes (polygonal rim); the fold count W as the
+rim's corners (solver/rim_corners.py) on them and on real deflations."""
 
 import numpy as np
 import pytest
@@ -14,7 +15,14 @@ def geom():
     return build_reference(10242)
 
 
-def _mirrored(x0, axis, theta0, W=0, amp=0.0, spin=0.3):
+#: Ridge width of the procedural rims: a real rim is a ridge ~sqrt(d R) wide (0.1 R at d/R 0.01),
+#: not a crease one edge wide whose discrete curvature is a mesh-scale spike.
+RIDGE_WIDTH = 0.02
+
+
+def _mirrored(x0, axis, theta0, W=0, amp=0.0, spin=0.3, width=RIDGE_WIDTH):
+    """The cap beyond the opening angle theta0 (1 + amp cos W (phi - spin)) mirrored along the axis,
+    its rim rounded over ``width`` (softplus; 0: a sharp crease)."""
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     e1 = np.cross(axis, [1.0, 0, 0])
     e1 /= np.linalg.norm(e1)
@@ -23,7 +31,7 @@ def _mirrored(x0, axis, theta0, W=0, amp=0.0, spin=0.3):
     phi = np.arctan2(x0 @ e2, x0 @ e1)
     theta_r = theta0 * (1 + amp * np.cos(W * (phi - spin)))
     zc = np.cos(theta_r)
-    over = np.clip(z - zc, 0, None)
+    over = np.clip(z - zc, 0, None) if width == 0 else width * np.logaddexp(0.0, (z - zc) / width)
     return x0 - 2 * over[:, None] * axis[None, :]
 
 
@@ -101,7 +109,7 @@ def test_deep_depression_with_rest_positions(geom, theta0, W, amp):
 def test_deep_depression_is_lost_without_rest_positions(geom):
     """The geometric criterion r < R_fit - delta: an inverted cap at 1.45 rad lies almost on the
     outer sphere (r^2 = R^2 - 4 s (1 - h) R) and the depression is lost (the old failure)."""
-    x = _mirrored(geom.x0, [0.7, 0.1, -0.7], 1.45)
+    x = _mirrored(geom.x0, [0.7, 0.1, -0.7], 1.45, width=0.0)
     assert _observe(geom, x).state == "spherical"
 
 
