@@ -5,8 +5,9 @@ with c_v = 2 H_v from the cotangent Laplacian of the positions (mean-curvature n
 K_v = (1 / 2A_v) sum_j (cot a_ij + cot b_ij)(x_v - x_j) = 2 H_v n_v) and A_v the mixed
 Voronoi area of Meyer et al. (2003) (barycentric areas leave a ~15 % curvature error at the
 icosphere's five-fold vertices: c/2 = 1.146/R there instead of 1/R, measured by the project;
-mixed areas give c = 2/R within 1e-3 everywhere, tests/solver/test_energy.py). This is what
-Surface Evolver's star_perp_sq_mean_curvature computes. Value only: it is not minimised here.
+mixed areas give c = 2/R within 1e-3 everywhere, tests/solver/test_energy.py). Not Surface
+Evolver's star_perp_sq_mean_curvature (that one is energy/cotangent.py's perp form: barycentric
+areas, c = 6 g . N/|N|^2). Value only: it is not minimised here.
 """
 
 import numpy as np

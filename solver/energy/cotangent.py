@@ -6,21 +6,29 @@
 with, at each vertex v,
     g_v = dA/dx_v = sum_f dA_f/dx_v      (area gradient = 1/2 sum_j (cot a_vj + cot b_vj)(x_v - x_j),
                                           the cotangent Laplacian: g_v = c_v n_v a_v)
-    N_v = sum_f (x_j - x_v) x (x_k - x_v) (area-weighted vertex normal, unnormalised)
-    a_v = sum_f mixed area of v in f       (Voronoi share for non-obtuse faces, A_f/2 at an obtuse
-                                          corner, A_f/4 at the other corners: Meyer et al. 2003)
-    c_v = (g_v . N_v / |N_v|) / a_v        (the normal component of the mean-curvature vector)
-and per vertex (kappa = 1, s = g . N/|N| = c a, beta = c0^2/2 + gamma_eff)
-    psi = |g|^2 / (2 a) - c0 s + beta a = a [1/2 (c - c0)^2 + gamma_eff] + |g_t|^2 / (2 a)
-(``perp=False``, the default), or Surface Evolver's star_perp_sq_mean_curvature form
-    psi = s^2 / (2 a) - c0 s + beta a  (``perp=True``), which drops the tangential part g_t of the
-discrete mean-curvature vector. Both are the paper's energy in the continuum limit (g_t -> 0).
-The perp form is unsound as a *minimised* energy: it leaves mesh-scale modes with a tangential
-area gradient unpenalised, and Newton finds them (fvk 6.06e4, nu 0.5, 10,242 vertices, dV/V 0.6:
-44 kappa of |g_t|^2 / 2a, a Koiter energy 41 kappa above its own value; docs/solver.md).
-Barycentric areas would leave a ~15 % curvature error at the icosphere's 12 five-fold vertices
-that refinement does not remove (c/2 = 1.146/R instead of 1/R, measured by the project); mixed
-areas leave ~1e-4 of the buckling force there.
+    N_v = sum_f (x_j - x_v) x (x_k - x_v) (twice the star's vector area, unnormalised normal)
+and two forms (kappa = 1, beta = c0^2/2 + gamma_eff):
+
+``perp=False`` (the default): a_v the mixed area (Voronoi share for non-obtuse faces, A_f/2 at an
+obtuse corner, A_f/4 at the other corners: Meyer et al. 2003), s = g . N/|N|, c = s/a, and
+    psi = |g|^2 / (2 a) - c0 s + beta a = a [1/2 (c - c0)^2 + gamma_eff] + |g_t|^2 / (2 a),
+the whole discrete mean-curvature vector (g_t its tangential part). Barycentric areas would
+leave a ~15 % curvature error at the icosphere's 12 five-fold vertices that refinement does not
+remove (c/2 = 1.146/R instead of 1/R, measured by the project); mixed areas leave ~1e-4 of the
+buckling force there.
+
+``perp=True``: Surface Evolver's star_perp_sq_mean_curvature, exactly (its source, sqcurve3.c,
+PERP_SQ; the manual's quantity methods): a_v = A_star/3 (a third of the area of the faces around
+v), h = F . N / N . N with F = g_v the area gradient and N = N_v/2 the star's vector area, the
+mean curvature H = 3h/2 = 3 g . N_v / |N_v|^2, and the energy (A_star/3)(H - h_zero)^2 per unit
+modulus. With c = 2H, c0* = 2 h_zero and modulus 2 kappa this is
+    psi = a [1/2 (c - c0)^2 + gamma_eff],   c = 6 g . N / |N|^2   (= (g . N/|N|) / (|N|/6)),
+the normal force divided by a third of the star's vector-area norm (|N|/6 ~ a on a smooth
+mesh), the facet tension gamma_eff on the same areas (they sum to the total area). It drops g_t
+and has no branches: smooth wherever |N_v| > 0. Equal to Surface Evolver 2.70's value to 1e-15 on
+deformed meshes (tests/data/se_perp_reference.py). It is unsound as a *minimised* energy: it
+leaves mesh-scale modes with a tangential area gradient unpenalised, and Newton finds them
+(docs/solver.md, measured on the earlier, mixed-area variant of this form).
 
 Derivatives: z_v = (g_v, N_v, a_v) is a sum of per-face terms of the face's 9 coordinates, so
     grad E = sum_v J_v^T dpsi,   H = sum_v [ J_v^T d2psi J_v + sum_{f, k} dpsi_k d2z_{f,k} ],
@@ -119,8 +127,9 @@ def build_star_pattern(faces: np.ndarray, n_vertices: int) -> StarPattern:
                        face_pos=np.ascontiguousarray(face_pos))
 
 
-def vertex_terms(x: np.ndarray, faces: np.ndarray, n_vertices: int):
-    """(a_v, s_v = g_v . N_v/|N_v|, c_v = s_v / a_v, |g_v|^2), vectorised numpy (values only)."""
+def vertex_terms(x: np.ndarray, faces: np.ndarray, n_vertices: int, perp: bool = False):
+    """(a_v, s_v = g_v . N_v/|N_v|, c_v, |g_v|^2) of the form ``perp`` (module docstring), numpy
+    (values only): c_v = s_v / a_v on mixed areas, or Surface Evolver's 6 g . N/|N|^2 on A_star/3."""
     p = [x[faces[:, i]] for i in range(3)]
     Nf = np.cross(p[1] - p[0], p[2] - p[0])
     twoA = np.linalg.norm(Nf, axis=1)
@@ -142,16 +151,41 @@ def vertex_terms(x: np.ndarray, faces: np.ndarray, n_vertices: int):
         for c in range(3):
             g[:, c] += np.bincount(idx, weights=gA[:, c], minlength=n_vertices)
             N[:, c] += np.bincount(idx, weights=Nf[:, c], minlength=n_vertices)
-        a += np.bincount(idx, weights=share, minlength=n_vertices)
-    s = np.einsum("ij,ij->i", g, N) / np.linalg.norm(N, axis=1)
-    return a, s, s / a, np.einsum("ij,ij->i", g, g)
+        a += np.bincount(idx, weights=twoA / 6.0 if perp else share, minlength=n_vertices)
+    gN = np.einsum("ij,ij->i", g, N)
+    NN = np.einsum("ij,ij->i", N, N)
+    s = gN / np.sqrt(NN)
+    c = 6.0 * gN / NN if perp else s / a
+    return a, s, c, np.einsum("ij,ij->i", g, g)
 
 
 def energy(x, faces, n_vertices, c0, gamma_eff, perp=False):
     """E_b of the module docstring (kappa = 1)."""
-    a, s, _, g2 = vertex_terms(x, faces, n_vertices)
-    quad = s * s if perp else g2
-    return float(np.sum(quad / (2.0 * a) - c0 * s + (0.5 * c0 * c0 + gamma_eff) * a))
+    a, s, c, g2 = vertex_terms(x, faces, n_vertices, perp)
+    if perp:
+        return float(np.sum(a * (0.5 * (c - c0) ** 2 + gamma_eff)))
+    return float(np.sum(g2 / (2.0 * a) - c0 * s + (0.5 * c0 * c0 + gamma_eff) * a))
+
+
+@numba.njit(cache=True, nogil=True)
+def _area_share(X9, perp):
+    """(scale, index into q) of the vertex v's area in the face X9 = [x_v, x_j, x_k]: A_f / 3
+    for the perp form (q[6] is A_f), else the mixed area (A_f / 2 at an obtuse corner v, A_f / 4
+    at the other corners of an obtuse face, the Voronoi share q[7] in a non-obtuse one)."""
+    if perp:
+        return 1.0 / 3.0, 6
+    dv = 0.0
+    dj = 0.0
+    dk = 0.0
+    for c in range(3):
+        dv += (X9[3 + c] - X9[c]) * (X9[6 + c] - X9[c])
+        dj += (X9[c] - X9[3 + c]) * (X9[6 + c] - X9[3 + c])
+        dk += (X9[c] - X9[6 + c]) * (X9[3 + c] - X9[6 + c])
+    if dv < 0.0:
+        return 0.5, 6
+    if dj < 0.0 or dk < 0.0:
+        return 0.25, 6
+    return 1.0, 7
 
 
 @numba.njit(cache=True, nogil=True)
@@ -188,20 +222,7 @@ def _assemble(x, faces, star, size, star_faces, roles, local, star_pos, c0, beta
                 for c in range(3):
                     X9[3 * t + c] = x[u, c]
             face_quantities(X9, q, dq, hq, want_hess)
-            # Mixed area: which corner (if any) is obtuse.
-            dv = 0.0
-            dj = 0.0
-            dk = 0.0
-            for c in range(3):
-                dv += (X9[3 + c] - X9[c]) * (X9[6 + c] - X9[c])
-                dj += (X9[c] - X9[3 + c]) * (X9[6 + c] - X9[3 + c])
-                dk += (X9[c] - X9[6 + c]) * (X9[3 + c] - X9[6 + c])
-            if dv < 0.0:  # obtuse at v: A_f / 2 (q[6] is A_f)
-                qa, ia = 0.5, 6
-            elif dj < 0.0 or dk < 0.0:
-                qa, ia = 0.25, 6
-            else:  # Voronoi share q[7]
-                qa, ia = 1.0, 7
+            qa, ia = _area_share(X9, perp)
             for comp in range(7):
                 src = comp if comp < 6 else ia
                 scale = 1.0 if comp < 6 else qa
