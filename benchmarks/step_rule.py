@@ -61,7 +61,7 @@ def main(argv=None):
     records, stop, solver = deflate(model, settings, on_equilibrium=on_eq, resume=start,
                                     t_start=time.perf_counter())
     wall = time.perf_counter() - t0
-    cnt = solver.counters()
+    cnt = solver.counters.as_dict()
     new = records[len(start.records):]
     print(f"{stop}: {len(new)} equilibria, {cnt['iterations'] - before['iterations']} Newton iterations, "
           f"{cnt['factorizations'] - before['factorizations']} factorisations, {wall:.0f} s "

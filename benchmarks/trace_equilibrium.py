@@ -24,7 +24,8 @@ from shellinfer.solver.deflate import observe
 from shellinfer.solver.material import Material
 from shellinfer.solver.mesh import axis_frame
 from shellinfer.solver.model import build_model
-from shellinfer.solver.newton import NewtonSettings, NewtonSolver
+from shellinfer.solver.newton import NewtonSettings, NewtonSolver, find_equilibrium, tangent_predictor
+from shellinfer.solver.state import restore_solver
 
 
 class TracingSolver(NewtonSolver):
@@ -36,16 +37,16 @@ class TracingSolver(NewtonSolver):
         self.trace = []
         self._areas = model.geometry.vertex_areas()
 
-    def _stationarity(self, x, gE, V, gV1, v_target):
-        out = super()._stationarity(x, gE, V, gV1, v_target)
-        dens = np.linalg.norm(out[3].reshape(-1, 3), axis=1) / self._areas / self.model.material.landau_pressure
+    def _stationarity(self, x, gE, V, gV1, cons):
+        out = super()._stationarity(x, gE, V, gV1, cons)
+        dens = np.linalg.norm(out.r.reshape(-1, 3), axis=1) / self._areas / self.model.material.landau_pressure
         worst = np.argsort(-dens)[:20]
-        self.trace.append(dict(kind="eval", res=out[4], energy=self.model.energy(x), vertex=int(worst[0]),
+        self.trace.append(dict(kind="eval", res=out.res, energy=self.model.energy(x), vertex=int(worst[0]),
                                polar=float(self.polar[worst[0]]), share20=float(np.sum(dens[worst] ** 2) / np.sum(dens ** 2))))
         return out
 
-    def _damped_step(self, x, d, v_target, trust):
-        x_new, trust_new, ok = super()._damped_step(x, d, v_target, trust)
+    def _damped_step(self, x, d, cons, trust):
+        x_new, trust_new, ok = super()._damped_step(x, d, cons, trust)
         proposed = float(np.linalg.norm(d, axis=1).max())
         taken = float(np.linalg.norm(x_new - x, axis=1).max())
         self.trace.append(dict(kind="step", proposed_edges=proposed / self.h,
@@ -65,27 +66,26 @@ def main(argv=None):
     ob = observe(model, c.x_last)
     axis = np.asarray(ob.axis, float)
     polar = np.arccos(np.clip(model.geometry.x0 @ axis, -1.0, 1.0))
-    newton = NewtonSettings(**{k: v for k, v in fp["settings"]["newton"].items()})
+    newton = NewtonSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in fp["settings"]["newton"].items()})
     solver = TracingSolver(model, newton, polar)
     v0 = model.volume0
     v_last = v0 * (1.0 - c.dvs[-1])
-    solver.restore_continuation_state(c.x_last, v_last, hold=c.hold, mu_pd=c.mu_pd, eigvec=c.eigvec,
-                                      predictor_at=c.predictor_at)
+    cont = restore_solver(solver, np.random.default_rng(0), c.state, v_last).continuation
     solver.trace.clear()  # the refactorisation's own evaluation
     dv_new = c.dvs[-1] + (args.step if args.step else c.step)
     v_t = v0 * (1.0 - dv_new)
     if args.start == "tangent":
-        x = solver.tangent_predictor(c.x_last, v_t)
+        x = tangent_predictor(solver, cont, c.x_last, v_t)
     elif args.start == "secant" and c.x_prev is not None:
         x = c.x_last + (dv_new - c.dvs[-1]) / (c.dvs[-1] - c.dvs[-2]) * (c.x_last - c.x_prev)
     else:
         x = c.x_last
-    x = solver.project(c.x_last if x is None else x, v_t)
+    x = solver.project(c.x_last if x is None else x, v_t, cont.hold)
     print(f"fvk {fp['fvk']:g}, nu {fp['poisson']:g}, {fp['vertices']} vertices; from step {c.k} (dV/V {c.dvs[-1]:.4f}, "
           f"{ob.state}, W {ob.folds}, rim at {ob.rim_angle_rad:.3f} rad) to dV/V {dv_new:.4f}, start: {args.start} "
           f"(moves {np.linalg.norm(x - c.x_last, axis=1).max() / model.geometry.mean_edge_length:.2f} edges)")
     t0 = time.perf_counter()
-    eq = solver.solve(x, v_t, np.random.default_rng(0))
+    eq, _ = find_equilibrium(solver, x, v_t, cont, np.random.default_rng(0))
     wall = time.perf_counter() - t0
     n = 0
     for row in solver.trace:
@@ -97,7 +97,7 @@ def main(argv=None):
         else:
             print(f"    damped step: proposed {row['proposed_edges']:.3f} edges, taken {row['fraction']:.3f}, ok {row['ok']}")
     print(f"converged {eq.converged}, stable {eq.stable}, {eq.iterations} iterations, "
-          f"{solver.factorizations} factorisations, DeltaP/DeltaP_L {-eq.lam / model.material.landau_pressure:.6f}, "
+          f"{solver.counters.factorizations} factorisations, DeltaP/DeltaP_L {-eq.lam / model.material.landau_pressure:.6f}, "
           f"E {model.energy(eq.x):.8f}, {wall:.1f} s")
 
 

@@ -7,7 +7,7 @@ last regularised solve, the saddle escapes' eigenvector guess, the work counters
 trajectory: the loop's state (state.DeflationState). A checkpoint is that value with the run's
 fingerprint beside it, and stores all of it; the tangent predictor's factorisation is rebuilt by one
 factorisation of the same matrix, at the point where the interrupted run had made it
-(``NewtonSolver.refactor``; the equilibrium itself, or the iterate one short Newton step behind it
+(``newton.refactor``; the equilibrium itself, or the iterate one short Newton step behind it
 when the gradient-first check accepted the equilibrium, newton.py).
 
 What a resumed run is: the same protocol continued from the same state and generator (the
@@ -35,6 +35,7 @@ import numpy as np
 
 from ._version import __version__
 from ._io import atomic_write, json_default
+from .newton import Continuation, DimpleHold, Predictor
 from .records import EquilibriumRecord
 from .state import DeflationState
 
@@ -87,10 +88,23 @@ def check_fingerprint(checkpoint: DeflationCheckpoint, expected: dict):
     for key in ("solver_version", "fvk", "poisson", "vertices", "mesh_sha256", "bending", "linear_solver"):
         if got.get(key) != expected.get(key):
             raise CheckpointError(f"checkpoint is for {key} = {got.get(key)!r}, this run has {expected.get(key)!r}")
-    if got.get("settings") != expected.get("settings"):
-        a, b = got.get("settings") or {}, expected.get("settings") or {}
+    got_settings = _with_named_newton_defaults(got.get("settings"))
+    if got_settings != expected.get("settings"):
+        a, b = got_settings or {}, expected.get("settings") or {}
         diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
         raise CheckpointError(f"checkpoint was written with other settings ({', '.join(diff)})")
+
+
+def _with_named_newton_defaults(settings: dict | None) -> dict | None:
+    """A checkpoint's settings with the Newton settings it lacks at their defaults: those named
+    after it was written (the Newton thresholds that were built-in constants, of the same value, in
+    solver 0.7.2), so that such a checkpoint still resumes."""
+    if not settings or "newton" not in settings:
+        return settings
+    from .newton import NewtonSettings
+
+    defaults = json.loads(json.dumps(asdict(NewtonSettings()), default=json_default))
+    return dict(settings, newton=dict(defaults, **settings["newton"]))
 
 
 _ARRAYS = ("x_last", "x_prev", "eigvec", "predictor_at")
@@ -109,7 +123,7 @@ def save_checkpoint(path, ckpt: DeflationCheckpoint):
                 records=[asdict(r) for r in st.records], dvs=list(st.dvs), step=st.step, k=st.k,
                 pending_probes=list(st.pending_probes), rng_state=st.rng_state,
                 buckle_axis=np.asarray(st.buckle_axis, float).tolist(),
-                hold=None if st.hold is None else [np.asarray(a, float).tolist() for a in st.hold],
+                hold=None if st.hold is None else [np.asarray(a, float).tolist() for a in (st.hold.axis, st.hold.targets)],
                 mu_pd=st.mu_pd, counters=st.counters, elapsed_seconds=st.elapsed_seconds,
                 resumes=list(st.resumes), continuation=st.continuation is not None,
                 hold_axis=None if st.hold_axis is None else np.asarray(st.hold_axis, float).tolist(),
@@ -142,13 +156,19 @@ def load_checkpoint(path) -> DeflationCheckpoint:
 def _state(meta: dict, arrays: dict) -> DeflationState:
     """The state stored in a checkpoint's JSON ``meta`` and ``arrays``."""
     hold = meta["hold"]
-    hold = None if hold is None else (np.asarray(hold[0], float), np.asarray(hold[1], float))
-    continuation = dict(hold=hold, mu_pd=meta["mu_pd"], eigvec=arrays.get("eigvec"),
-                        predictor_at=arrays.get("predictor_at"))
+    hold = None if hold is None else DimpleHold(np.asarray(hold[0], float), np.asarray(hold[1], float))
+    x_last = arrays["x_last"]
+    at = arrays.get("predictor_at")
+    # The predictor's factorisation is not stored: restore_solver refactorises it at ``at`` (its
+    # volume is the last equilibrium's, known to the run, not to the file: NaN until then).
+    predictor = None if at is None else Predictor(x_last, at, float("nan"), 1 if hold is None else 3)
+    mu_pd = meta["mu_pd"]
+    continuation = Continuation(hold=hold, mu_pd=None if mu_pd is None else float(mu_pd),
+                                eigvec=arrays.get("eigvec"), predictor=predictor)
     # Files without "hold_axis" (all before the key existed) have the hold's own axis.
-    hold_axis = meta.get("hold_axis", None if hold is None else hold[0].tolist())
+    hold_axis = meta.get("hold_axis", None if hold is None else hold.axis.tolist())
     return DeflationState(
-        records=tuple(EquilibriumRecord(**r) for r in meta["records"]), x_last=arrays["x_last"],
+        records=tuple(EquilibriumRecord(**r) for r in meta["records"]), x_last=x_last,
         x_prev=arrays.get("x_prev"), dvs=tuple(float(v) for v in meta["dvs"]), step=float(meta["step"]),
         k=int(meta["k"]), pending_probes=tuple(meta["pending_probes"]), rng_state=meta["rng_state"],
         buckle_axis=np.asarray(meta["buckle_axis"], float),

@@ -32,7 +32,7 @@ from .model import ShellModel
 from .records import EquilibriumRecord
 from .checkpoint import CheckpointError, DeflationCheckpoint, check_fingerprint, run_fingerprint
 from .interrupt import StopRequest
-from .newton import NewtonSettings, NewtonSolver
+from .newton import Continuation, NewtonSettings, NewtonSolver, find_equilibrium, tangent_predictor
 from .mesh import folded_edge_count, hinge_angles, perturb
 from .protocol import buckled_start, mirror_buckled, observe, pogorelov_cap, probe_folds, release_hold
 from .state import DeflationState, restore_solver, snapshot
@@ -142,31 +142,31 @@ def initial_state(model: ShellModel, solver: NewtonSolver, settings: DeflationSe
     seconds so far. Stopped ("initial state did not converge", no records) if Newton fails."""
     h = model.geometry.mean_edge_length
     x = perturb(model.geometry.x0, settings.perturbation * h, rng)
-    eq = solver.solve(x, model.volume0, rng)
+    eq, cont = find_equilibrium(solver, x, model.volume0, Continuation(), rng)
     records = () if not eq.converged else (_record(model, 0, 0.0, eq, "", clock()),)
     axis = rng.standard_normal(3)
     return DeflationState(
         records=records, x_last=eq.x, x_prev=None, dvs=(0.0,), step=settings.step_initial, k=0,
         pending_probes=tuple(sorted(settings.fold_probe_dv)), buckle_axis=axis / np.linalg.norm(axis),
         elapsed_seconds=clock(), stop_reason=None if eq.converged else "initial state did not converge",
-        **snapshot(solver, rng, eq.x))
+        **snapshot(solver, cont, rng, eq.x))
 
 
 def resumed_state(model: ShellModel, solver: NewtonSolver, checkpoint: DeflationCheckpoint,
                   fingerprint: dict, settings: DeflationSettings, rng: np.random.Generator, clock) -> DeflationState:
     """A checkpoint's state, restored into ``solver`` and ``rng``, its resume recorded
-    (CheckpointError if the checkpoint belongs to another run or lies beyond dv_max). Its solver
-    part is read back from the restored solver (the predictor's refactorisation counts as work;
-    a dropped continuation is the rebuilt one)."""
+    (CheckpointError if the checkpoint belongs to another run or lies beyond dv_max). Its
+    continuation is made live (the predictor refactorised, which counts as work; a dropped
+    continuation rebuilt)."""
     check_fingerprint(checkpoint, fingerprint)
     state = checkpoint.state
     if state.dv > settings.dv_max + DV_EPS:
         raise CheckpointError(f"checkpoint is at dV/V {state.dv:.4f}, beyond dv_max {settings.dv_max}")
-    restore_solver(solver, rng, state, model.volume0 * (1.0 - state.dv))
+    state = restore_solver(solver, rng, state, model.volume0 * (1.0 - state.dv))
     log.info("resuming at step %d, dV/V %.4f (%d equilibria recorded)", state.k, state.dv, len(state.records))
     resume = dict(step=state.k, dv_over_v=state.dv, elapsed_seconds=state.elapsed_seconds)
-    return replace(state, resumes=tuple(state.resumes) + (resume,), **snapshot(solver, rng, state.x_last),
-                   elapsed_seconds=clock())
+    return replace(state, resumes=tuple(state.resumes) + (resume,),
+                   **snapshot(solver, state.continuation, rng, state.x_last), elapsed_seconds=clock())
 
 
 def _stop_reason(state: DeflationState, settings: DeflationSettings) -> str | None:
@@ -191,69 +191,70 @@ def _choose_step(state: DeflationState, settings: DeflationSettings, buckle_dv: 
     return min(state.step, limit)
 
 
-def _predict(solver: NewtonSolver, state: DeflationState, dv_new: float, v_t: float,
+def _predict(solver: NewtonSolver, state: DeflationState, cont: Continuation, dv_new: float, v_t: float,
              settings: DeflationSettings) -> np.ndarray:
-    """Start of the next solve, on the constraints: the branch tangent from the last
+    """Start of the next solve, on the constraints of ``cont``: the branch tangent from the last
     equilibrium's factorisation (newton.py); else a secant through the last two equilibria of
     the same state; else the last one."""
     x_last = state.x_last
-    x_pred = solver.tangent_predictor(x_last, v_t) if settings.tangent_predictor else None
+    x_pred = tangent_predictor(solver, cont, x_last, v_t) if settings.tangent_predictor else None
     if x_pred is None:
         if state.x_prev is not None and state.records[-1].state == state.records[-2].state:
             ratio = (dv_new - state.dvs[-1]) / (state.dvs[-1] - state.dvs[-2])
             x_pred = x_last + ratio * (x_last - state.x_prev)
         else:
             x_pred = x_last
-    return solver.project(x_pred, v_t)
+    return solver.project(x_pred, v_t, cont.hold)
 
 
 def _solve(model: ShellModel, solver: NewtonSolver, state: DeflationState, dv_new: float,
            settings: DeflationSettings, rng: np.random.Generator):
-    """The equilibrium at dV/V = dv_new (maybe unconverged) and its event note. On the spherical
-    branch the dimple hold is off and Newton stops at a saddle; a lost branch is handed to
-    ``_lost_sphere``."""
+    """The equilibrium at dV/V = dv_new (maybe unconverged), its event note and the continuation.
+    On the spherical branch the dimple hold is off and Newton stops at a saddle; a lost branch is
+    handed to ``_lost_sphere``."""
     v_t = model.volume0 * (1.0 - dv_new)
     spherical = on_spherical_branch(state.records)
-    if spherical:
-        solver.release_dimple()
-    eq = solver.solve(_predict(solver, state, dv_new, v_t, settings), v_t, rng,
-                      max_iter=settings.sphere_max_iter if spherical else None, stop_on_saddle=spherical)
+    cont = state.continuation.with_hold(None) if spherical else state.continuation
+    eq, cont = find_equilibrium(solver, _predict(solver, state, cont, dv_new, v_t, settings), v_t, cont, rng,
+                                max_iter=settings.sphere_max_iter if spherical else None, stop_on_saddle=spherical)
     if spherical and not (eq.converged and eq.stable is not False):
-        return _lost_sphere(model, solver, state, eq, dv_new, settings, rng)
-    return eq, ""
+        return _lost_sphere(model, solver, state, eq, cont, dv_new, settings, rng)
+    return eq, "", cont
 
 
-def _lost_sphere(model: ShellModel, solver: NewtonSolver, state: DeflationState, eq, dv_new: float,
-                 settings: DeflationSettings, rng: np.random.Generator):
+def _lost_sphere(model: ShellModel, solver: NewtonSolver, state: DeflationState, eq, cont: Continuation,
+                 dv_new: float, settings: DeflationSettings, rng: np.random.Generator):
     """The spherical branch is lost (unstable or gone): start from Pogorelov's mirror-buckled
     shape of the same volume, an isometry of the rest sphere except on its rim (Quilliet 2012,
     sec. 3.2), about the seeded buckling axis (protocol.buckled_start). Keeps the failed
-    spherical attempt ``eq`` when that finds nothing."""
-    eq_b, event = buckled_start(model, solver, model.volume0 * (1.0 - dv_new), state.buckle_axis, settings, rng)
+    spherical attempt ``eq`` (and its continuation ``cont``) when that finds nothing."""
+    eq_b, event, cont_b = buckled_start(model, solver, model.volume0 * (1.0 - dv_new), state.buckle_axis,
+                                        settings, rng, cont)
     if eq_b is None:
-        return eq, ""
+        return eq, "", cont_b
     if event:
         log.info("buckling start at dV/V %.4f: %s", dv_new, event)
-    return eq_b, event
+    return eq_b, event, cont_b
 
 
 def _protocol_actions(model: ShellModel, solver: NewtonSolver, state: DeflationState, eq, event: str,
-                      dv_new: float, settings: DeflationSettings, rng: np.random.Generator):
+                      cont: Continuation, dv_new: float, settings: DeflationSettings, rng: np.random.Generator):
     """After a converged off-sphere equilibrium: the hold release (when its reaction is large) and
-    the fold probes due at this volume (protocol.py). Returns (equilibrium, event, pending probes)."""
+    the fold probes due at this volume (protocol.py). Returns (equilibrium, event, continuation,
+    pending probes)."""
     probes = state.pending_probes
     if on_spherical_branch(state.records):
-        return eq, event, probes
+        return eq, event, cont, probes
     v_t = model.volume0 * (1.0 - dv_new)
-    if (settings.hold_release is not None and solver.hold is not None
+    if (settings.hold_release is not None and cont.hold is not None
             and eq.hold_force > settings.hold_release * abs(eq.lam) / model.material.landau_pressure):
-        eq, event = release_hold(model, solver, eq, v_t, settings, rng)
+        eq, event, cont = release_hold(model, solver, eq, v_t, settings, rng, cont)
     if probes and dv_new >= probes[0] - DV_EPS:
         ob = observe(model, eq.x)
         if ob.state == "polygonal":
             probes = tuple(p for p in probes if dv_new < p - DV_EPS)
-            eq, event = probe_folds(model, solver, eq, ob, v_t, settings, rng)
-    return eq, event, probes
+            eq, event, cont = probe_folds(model, solver, eq, ob, v_t, settings, rng, cont)
+    return eq, event, cont, probes
 
 
 def _next_step(step: float, eq, records: tuple, settings: DeflationSettings) -> float:
@@ -295,9 +296,9 @@ def _accepted(model: ShellModel, state: DeflationState, eq, event: str, step: fl
 def advance(model: ShellModel, solver: NewtonSolver, state: DeflationState, settings: DeflationSettings,
             rng: np.random.Generator, *, clock=None) -> DeflationState:
     """One iteration of the deflation: the next state after one accepted equilibrium, one halved
-    step after a failed attempt, or the stop (``stop_reason`` set). ``solver`` and ``rng`` are
-    where ``state`` left them (the live ones of the loop, or restored: state.restore_solver); the
-    returned state carries their new continuation, counters and generator state. ``clock()``:
+    step after a failed attempt, or the stop (``stop_reason`` set). ``state``'s continuation must
+    be live and ``rng`` where ``state`` left it (the loop's, or state.restore_solver's); the
+    returned state carries the new continuation, counters and generator state. ``clock()``:
     compute seconds of the run so far (default: the state's plus the time in this call)."""
     if clock is None:
         t0 = time.perf_counter()
@@ -306,16 +307,19 @@ def advance(model: ShellModel, solver: NewtonSolver, state: DeflationState, sett
     if reason is not None:
         log.info(reason)
         return replace(state, stop_reason=reason)
+    if state.continuation is None:
+        raise ValueError("the state's Newton continuation was dropped (with_positions): "
+                         "state = restore_solver(solver, rng, state, v_last) first")
     step = _choose_step(state, settings, model.material.buckle1_dv_theory)
     dv_new = min(settings.dv_max, state.dv + step)
-    eq, event = _solve(model, solver, state, dv_new, settings, rng)
+    eq, event, cont = _solve(model, solver, state, dv_new, settings, rng)
     if not eq.converged:
         changes = _failed(state, eq, step, dv_new, settings)
     else:
-        eq, event, probes = _protocol_actions(model, solver, state, eq, event, dv_new, settings, rng)
+        eq, event, cont, probes = _protocol_actions(model, solver, state, eq, event, cont, dv_new, settings, rng)
         changes = dict(_accepted(model, state, eq, event, step, dv_new, settings, clock), pending_probes=probes)
     x_last = changes.get("x_last", state.x_last)
-    return replace(state, **changes, **snapshot(solver, rng, x_last), elapsed_seconds=clock())
+    return replace(state, **changes, **snapshot(solver, cont, rng, x_last), elapsed_seconds=clock())
 
 
 def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings(), *,

@@ -19,6 +19,7 @@ import logging
 import os
 import time
 import warnings
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 import scipy.sparse as sp
@@ -108,6 +109,33 @@ class BorderedPattern:
 BorderedPattern.pin_value = 1.0
 
 
+@dataclass
+class WorkCounters:
+    """The work of a solver's equilibria, tallied in one place (summary, benchmark, checkpoint):
+    Newton iterations, saddle escapes, eigen-checks and their time, derivative evaluations
+    (full and gradient-only) and their time, factorisations, symbolic analyses and their time.
+    Mutable on purpose: a tally, shared by the KKT solvers of one NewtonSolver."""
+
+    iterations: int = 0
+    escapes: int = 0
+    eig_seconds: float = 0.0
+    eig_checks: int = 0
+    derivative_seconds: float = 0.0
+    gradient_checks: int = 0
+    factorizations: int = 0
+    analyses: int = 0
+    factor_seconds: float = 0.0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    def load(self, counters: dict):
+        """Continue from the counters of a checkpoint (a resumed run reports its whole work);
+        names the dict lacks start at zero."""
+        for f in fields(self):
+            setattr(self, f.name, type(f.default)(counters.get(f.name, 0)))
+
+
 class KKTSolver:
     """Factorise-and-solve the bordered system; one instance per mesh (pattern reuse).
 
@@ -121,12 +149,13 @@ class KKTSolver:
     perturbed-pivot check does not already catch.
     """
 
-    def __init__(self, pattern: BorderedPattern, backend: str = "auto", analyse_every: int = 25):
+    def __init__(self, pattern: BorderedPattern, backend: str = "auto", analyse_every: int = 25,
+                 counters: WorkCounters | None = None):
         self.pattern = pattern
         self.backend = backend_name(backend)
-        self.factorizations = 0
-        self.analyses = 0
-        self.seconds = 0.0
+        # Factorisations, analyses and their time go to ``counters`` (a NewtonSolver's, shared by
+        # its KKT solvers; by default this solver's own).
+        self.counters = WorkCounters() if counters is None else counters
         self.analyse_every = analyse_every
         self._pardiso = None
         self._since_analysis = None   # None: no valid analysis
@@ -139,6 +168,18 @@ class KKTSolver:
             ps.set_statistical_info_off()
             self._pardiso = ps
             self._raw = hasattr(ps, "_call_pardiso") and hasattr(ps, "set_phase")
+
+    @property
+    def factorizations(self) -> int:
+        return self.counters.factorizations
+
+    @property
+    def analyses(self) -> int:
+        return self.counters.analyses
+
+    @property
+    def seconds(self) -> float:
+        return self.counters.factor_seconds
 
     def reanalyse(self):
         self._since_analysis = None
@@ -160,7 +201,7 @@ class KKTSolver:
                     return
             ps.set_phase(12)
             ps._call_pardiso(K, zero)
-            self.analyses += 1
+            self.counters.analyses += 1
             self._since_analysis = 0
 
     def factor(self, a_data: np.ndarray, g: np.ndarray, mu: float):
@@ -170,7 +211,7 @@ class KKTSolver:
         n_negative = k (Sylvester: one negative pivot per independent constraint). A ``solve``
         stays valid after later factorisations (it refactorises its own matrix if needed)."""
         t0 = time.perf_counter()
-        self.factorizations += 1
+        self.counters.factorizations += 1
         K = self.pattern.assemble_upper(a_data, g, mu)
         try:
             if self._pardiso is not None:
@@ -182,11 +223,11 @@ class KKTSolver:
                 def solve(b, _K=K, _fid=[fid]):
                     if self._current != _fid[0]:  # PARDISO holds another matrix's factors now
                         t1 = time.perf_counter()
-                        self.factorizations += 1
+                        self.counters.factorizations += 1
                         self._pardiso_factor(_K)
                         self._current += 1
                         _fid[0] = self._current
-                        self.seconds += time.perf_counter() - t1
+                        self.counters.factor_seconds += time.perf_counter() - t1
                     ps = self._pardiso
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore")
@@ -202,7 +243,7 @@ class KKTSolver:
             lu = splu(full, permc_spec="COLAMD")
             return lu.solve, None
         finally:
-            self.seconds += time.perf_counter() - t0
+            self.counters.factor_seconds += time.perf_counter() - t0
 
 
 def lowest_projected_eigenpair(A, constraints, precondition, rng, v0=None, tol=None, maxiter=80):

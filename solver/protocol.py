@@ -1,8 +1,10 @@
 """The protocol's actions beyond plain continuation (Quilliet 2012, sec. 2): the buckling start
 from Pogorelov's mirrored cap where the spherical branch is lost, the release of the dimple hold,
-and the fold-branch probes. Each is a function of the model, the solver and the equilibrium at
-hand (``settings``: the run's deflate.DeflationSettings, not imported here: deflate.py imports
-this module); the deflation loop decides when to call them.
+and the fold-branch probes. Each is a function of the model, the solver (the per-mesh Newton
+workspace), the equilibrium at hand and the Newton continuation (newton.Continuation: the dimple
+hold and what the next solve carries over), returning the new continuation with its result
+(``settings``: the run's deflate.DeflationSettings, not imported here: deflate.py imports this
+module); the deflation loop decides when to call them.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import logging
 import numpy as np
 
 from .model import ShellModel
-from .newton import NewtonSolver
+from .newton import Continuation, NewtonSolver, find_equilibrium, tangent_predictor
 from .observe import observe_shape
 from .energy import bending
 from .mesh import axis_frame
@@ -70,8 +72,9 @@ def mirror_buckled(model: ShellModel, v_target: float, axis: np.ndarray) -> np.n
 
 
 def buckled_start(model: ShellModel, solver: NewtonSolver, v_target: float, axis: np.ndarray,
-                  settings, rng: np.random.Generator):
-    """The buckled equilibrium at the volume where the sphere was lost: (equilibrium or None, note).
+                  settings, rng: np.random.Generator, continuation: Continuation):
+    """The buckled equilibrium at the volume where the sphere was lost: (equilibrium or None, note,
+    continuation; without the hold when None).
 
     First Newton from Pogorelov's mirror-buckled shape of that volume (``mirror_buckled``), the
     dimple held (when ``hold_dimple``). Thin shells converge there in 10-20 iterations. Thick
@@ -88,20 +91,17 @@ def buckled_start(model: ShellModel, solver: NewtonSolver, v_target: float, axis
     h_iter = settings.buckle_homotopy_max_iter
     dv_t = 1.0 - v_target / model.volume0
 
-    def start(v, max_iter):
+    def start(v, max_iter, cont):
         x_b = model.project_volume(mirror_buckled(model, v, axis), v)
-        if settings.hold_dimple:
-            solver.hold_dimple(x_b, axis)
-        else:
-            solver.release_dimple()
-        return solver.solve(x_b, v, rng, max_iter=max_iter)
+        cont = Continuation(hold=solver.hold_at(x_b, axis)) if settings.hold_dimple else cont.with_hold(None)
+        return find_equilibrium(solver, x_b, v, cont, rng, max_iter=max_iter)
 
-    eq = start(v_target, settings.buckle_start_max_iter)
+    eq, cont = start(v_target, settings.buckle_start_max_iter, continuation)
     if eq.converged and eq.stable is not False:
-        return eq, ""
+        return eq, "", cont
     for f in settings.buckle_homotopy_fractions:
         dv = f * dv_t
-        eq = start(model.volume0 * (1.0 - dv), h_iter)
+        eq, cont = start(model.volume0 * (1.0 - dv), h_iter, cont)
         if not (eq.converged and eq.stable is not False and observe(model, eq.x).state != "spherical"):
             log.info("buckling homotopy: no buckled equilibrium from Pogorelov's shape at dV/V %.4f", dv)
             continue
@@ -109,44 +109,45 @@ def buckled_start(model: ShellModel, solver: NewtonSolver, v_target: float, axis
         while dv < dv_t - 1e-12 and step >= 1e-3 * dv_t:
             dv_next = min(dv_t, dv + step)
             v = model.volume0 * (1.0 - dv_next)
-            x_p = solver.tangent_predictor(eq.x, v)
-            nxt = solver.solve(solver.project(eq.x if x_p is None else x_p, v), v, rng, max_iter=h_iter)
+            x_p = tangent_predictor(solver, cont, eq.x, v)
+            x_s = solver.project(eq.x if x_p is None else x_p, v, cont.hold)
+            nxt, cont = find_equilibrium(solver, x_s, v, cont, rng, max_iter=h_iter)
             if nxt.converged and nxt.stable is not False:
                 eq, dv = nxt, dv_next
             else:
                 step /= 2.0
         if dv >= dv_t - 1e-12:
-            return eq, f"volume homotopy from dV/V {f * dv_t:.4f} (Pogorelov start at the target failed)"
+            return eq, f"volume homotopy from dV/V {f * dv_t:.4f} (Pogorelov start at the target failed)", cont
         log.info("buckling homotopy from dV/V %.4f stalled at %.4f", f * dv_t, dv)
-    solver.release_dimple()
-    return None, ""
+    return None, "", cont.with_hold(None)
 
 
 def release_hold(model: ShellModel, solver: NewtonSolver, eq, v_target: float,
-                 settings, rng: np.random.Generator):
+                 settings, rng: np.random.Generator, continuation: Continuation):
     """Re-solve a held equilibrium without the dimple hold; re-anchor the hold at the free state.
 
     The hold (newton.py) fixes the dimple's position in the material frame at its value at the
     first buckling. Its reaction should be a lattice force, ~1e-3 DeltaP_Landau; measured on deep
     states it grows to 20-30 % of the pressure (docs/solver.md), i.e. the held state is not a free
-    equilibrium. Returns (equilibrium, event note); the held one when the free solve fails."""
-    held = solver.hold
+    equilibrium. Returns (equilibrium, event note, continuation); the held one when the free solve
+    fails. Either way the continuation starts afresh with the hold (re-anchored, or the old one)."""
+    held = continuation.hold
     force = eq.hold_force * model.material.landau_pressure / max(abs(eq.lam), 1e-300)
-    solver.release_dimple()
-    free = solver.solve(eq.x, v_target, rng, max_iter=settings.hold_release_max_iter)
+    free, _ = find_equilibrium(solver, eq.x, v_target, continuation.with_hold(None), rng,
+                               max_iter=settings.hold_release_max_iter)
     if free.converged and free.stable is not False:
-        solver.hold_dimple(free.x, np.asarray(observe(model, free.x).axis))
+        cont = Continuation(hold=solver.hold_at(free.x, np.asarray(observe(model, free.x).axis)))
         moved = float(np.linalg.norm(free.x - eq.x, axis=1).max() / model.geometry.mean_edge_length)
         log.info("hold released at dV/V %.4f (reaction %.1f %% of |P|): free in %d iterations, max move %.2f edges",
                  1 - v_target / model.volume0, 100 * force, free.iterations, moved)
-        return free, f"hold released ({100 * force:.0f} % of |P|; moved {moved:.2f} edges)"
-    solver.restore_hold(held)
-    return eq, f"hold kept ({100 * force:.0f} % of |P|; free solve failed)"
+        return free, f"hold released ({100 * force:.0f} % of |P|; moved {moved:.2f} edges)", cont
+    return eq, f"hold kept ({100 * force:.0f} % of |P|; free solve failed)", Continuation(hold=held)
 
 
 def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float,
-                settings, rng: np.random.Generator):
-    """Fold-branch selection at imposed volume: returns (equilibrium to continue from, note).
+                settings, rng: np.random.Generator, continuation: Continuation):
+    """Fold-branch selection at imposed volume: returns (equilibrium to continue from, note,
+    continuation).
 
     A quasi-static continuation follows the fold branch on which the wrinkles nucleated: every
     W-branch is a local minimum and the s-cones never renumber unless their branch dies.
@@ -184,7 +185,8 @@ def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float
     spin = float(rng.uniform(0.0, 2 * np.pi))
     e_cur = model.energy(eq.x)
     best, best_e, best_ob = None, e_cur, ob
-    hold = solver.hold
+    hold = continuation.hold
+    cont = continuation
     for off in settings.fold_probe_offsets:
         m = ob.folds + int(off)
         if m < 3:
@@ -193,16 +195,16 @@ def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float
         if coarse is not None:
             vc = coarse.volume0 * v_target / model.volume0
             x_c = coarse.project_volume(x_c, vc)
-            coarse_solver.hold_dimple(x_c, axis)
-            pre = coarse_solver.solve(x_c, vc, rng, max_iter=settings.fold_probe_max_iter)
+            pre, _ = find_equilibrium(coarse_solver, x_c, vc, Continuation(hold=coarse_solver.hold_at(x_c, axis)), rng,
+                                      max_iter=settings.fold_probe_max_iter)
             if not pre.converged:
                 log.info("fold probe W%d -> W%d: no coarse equilibrium", ob.folds, m)
                 continue
             x_c = prolong(pre.x, coarse.geometry, g)
         x_c = model.project_volume(x_c, v_target)
         if hold is not None:
-            solver.hold_dimple(x_c, np.asarray(observe(model, x_c).axis))
-        cand = solver.solve(x_c, v_target, rng, max_iter=settings.fold_probe_max_iter)
+            cont = Continuation(hold=solver.hold_at(x_c, np.asarray(observe(model, x_c).axis)))
+        cand, cont = find_equilibrium(solver, x_c, v_target, cont, rng, max_iter=settings.fold_probe_max_iter)
         if not (cand.converged and cand.stable):
             log.info("fold probe W%d -> W%d: not converged/stable", ob.folds, m)
             continue
@@ -213,9 +215,10 @@ def probe_folds(model: ShellModel, solver: NewtonSolver, eq, ob, v_target: float
         if ob_c.state == "polygonal" and ob_c.n_dimples == 1 and e_c < best_e - 1e-6 * abs(best_e):
             best, best_e, best_ob = cand, e_c, ob_c
     if best is None:
-        solver.restore_hold(hold)
-        return solver.solve(eq.x, v_target, rng), ""
+        again, cont = find_equilibrium(solver, eq.x, v_target, Continuation(hold=hold), rng)
+        return again, "", cont
     if hold is not None:
-        solver.hold_dimple(best.x, np.asarray(best_ob.axis))
-    again = solver.solve(best.x, v_target, rng)
-    return (again if again.converged else best), f"W{ob.folds} -> W{best_ob.folds} (dE {best_e - e_cur:.3g})"
+        cont = Continuation(hold=solver.hold_at(best.x, np.asarray(best_ob.axis)))
+    again, cont = find_equilibrium(solver, best.x, v_target, cont, rng)
+    note = f"W{ob.folds} -> W{best_ob.folds} (dE {best_e - e_cur:.3g})"
+    return (again if again.converged else best), note, cont

@@ -146,7 +146,7 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
         )
         s.update(transitions(recs, material) if recs else {})
         if solver is not None:
-            c = solver.counters()
+            c = solver.counters.as_dict()
             s["counters"] = dict(newton_iterations=c["iterations"], factorizations=c["factorizations"],
                                  analyses=c["analyses"], factor_seconds=c["factor_seconds"],
                                  derivative_seconds=c["derivative_seconds"], gradient_checks=c["gradient_checks"],

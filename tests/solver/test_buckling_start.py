@@ -13,15 +13,16 @@ from scipy.optimize import brentq
 from shellinfer.solver.deflate import DeflationSettings, buckled_start, observe, pogorelov_cap
 from shellinfer.solver.material import Material
 from shellinfer.solver.model import build_model
-from shellinfer.solver.newton import NewtonSolver
+from shellinfer.solver.newton import Continuation, NewtonSolver
 
 AXIS = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
 
 
 def _start(model, v_t, **kw):
     solver = NewtonSolver(model)
-    eq, note = buckled_start(model, solver, v_t, AXIS, DeflationSettings(**kw), np.random.default_rng(0))
-    return solver, eq, note
+    eq, note, cont = buckled_start(model, solver, v_t, AXIS, DeflationSettings(**kw), np.random.default_rng(0),
+                                   Continuation())
+    return cont, eq, note
 
 
 def test_volume_homotopy_reaches_the_direct_buckled_state():
@@ -29,7 +30,7 @@ def test_volume_homotopy_reaches_the_direct_buckled_state():
     v_t = model.volume0 * (1 - 0.28)
     _, direct, note = _start(model, v_t)
     assert note == "" and direct.converged and direct.stable
-    solver, homo, note = _start(model, v_t, buckle_start_max_iter=3)
+    cont, homo, note = _start(model, v_t, buckle_start_max_iter=3)
     assert note.startswith("volume homotopy from dV/V")
     assert homo.converged and homo.stable
     assert abs(model.volume(homo.x) / v_t - 1) < 1e-9
@@ -37,16 +38,16 @@ def test_volume_homotopy_reaches_the_direct_buckled_state():
     e_d, e_h = model.energy(direct.x), model.energy(homo.x)
     assert abs(e_h - e_d) < 1e-3 * abs(e_d)
     assert abs(homo.lam / direct.lam - 1) < 1e-3
-    assert solver.hold is not None  # the dimple is held from the buckled state on
+    assert cont.hold is not None  # the dimple is held from the buckled state on
 
 
 def test_no_buckled_state_below_the_branch_gives_none():
     """Far below buckling (dV/V 0.05 at gamma 800, nu -0.5) every start relaxes back to the
     sphere: buckled_start reports failure (None) instead of returning the sphere as buckled."""
     model = build_model(Material(800, -0.5), 2562)
-    solver, eq, note = _start(model, model.volume0 * (1 - 0.05), buckle_start_max_iter=3,
-                              buckle_homotopy_fractions=(0.8,))
-    assert eq is None and note == "" and solver.hold is None
+    cont, eq, note = _start(model, model.volume0 * (1 - 0.05), buckle_start_max_iter=3,
+                            buckle_homotopy_fractions=(0.8,))
+    assert eq is None and note == "" and cont.hold is None
 
 
 def test_rounded_rim_keeps_the_volume_and_the_far_field():

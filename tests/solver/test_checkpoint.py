@@ -37,8 +37,8 @@ def _same_state(a, b):
     np.testing.assert_allclose(a.x_last, b.x_last, atol=1e-7)
     assert (a.hold is None) == (b.hold is None)
     if a.hold is not None:
-        np.testing.assert_array_equal(a.hold[0], b.hold[0])
-        np.testing.assert_allclose(a.hold[1], b.hold[1], rtol=1e-9)
+        np.testing.assert_array_equal(a.hold.axis, b.hold.axis)
+        np.testing.assert_allclose(a.hold.targets, b.hold.targets, rtol=1e-9)
     assert (a.mu_pd is None) == (b.mu_pd is None) and (a.predictor_at is None) == (b.predictor_at is None)
 
 
@@ -66,8 +66,8 @@ def test_resumed_deflation_continues_the_same_run(uninterrupted, tmp_path):
         _same_state(a, b)
     assert [r["step"] for r in resumed[-1].resumes] == [checkpoints[i].k]
     # The work counters continue (the resume adds one factorisation, for the predictor).
-    assert solver2.iterations == solver.iterations
-    assert solver2.factorizations == solver.factorizations + 1
+    assert solver2.counters.iterations == solver.counters.iterations
+    assert solver2.counters.factorizations == solver.counters.factorizations + 1
 
 
 def test_checkpoint_file_round_trip(uninterrupted, tmp_path):
@@ -82,8 +82,8 @@ def test_checkpoint_file_round_trip(uninterrupted, tmp_path):
     assert r.mu_pd == c.mu_pd and r.pending_probes == c.pending_probes and r.resumes == c.resumes
     assert r.elapsed_seconds == c.elapsed_seconds
     assert r.records == c.records
-    np.testing.assert_array_equal(r.hold[0], c.hold[0])
-    np.testing.assert_array_equal(r.hold[1], c.hold[1])
+    np.testing.assert_array_equal(r.hold.axis, c.hold.axis)
+    np.testing.assert_array_equal(r.hold.targets, c.hold.targets)
     assert r.fingerprint == c.fingerprint and r.counters == c.counters
     assert r.state.stop_reason is None and r.state.continuation is not None  # the loop's state, as one value
     np.testing.assert_array_equal(r.state.hold_axis, c.state.hold_axis)
@@ -175,18 +175,18 @@ def test_a_failed_attempt_is_checkpointed_with_the_halved_step(monkeypatch):
     """Solver 0.7.2: after an attempt fails, the checkpoint is saved with the halved step, so that
     a resume does not repeat the failed attempt (at high fvk one took 30 min). The failure is
     forced here: the first attempt beyond dV/V 0.145 (after the buckling, ~0.13) returns unconverged."""
-    from shellinfer.solver import newton
+    from shellinfer.solver import deflate as deflate_module, newton
 
-    real = newton.NewtonSolver.solve
+    real = newton.find_equilibrium
     failed = []
 
-    def solve(self, x, v_target, rng, **kw):
-        if not failed and 1 - v_target / self.model.volume0 > 0.145:
+    def solve(solver, x, v_target, continuation, rng, **kw):
+        if not failed and 1 - v_target / solver.model.volume0 > 0.145:
             failed.append(v_target)
-            return newton.Equilibrium(x, 0.0, False, None, None, 1, 0, 1.0)
-        return real(self, x, v_target, rng, **kw)
+            return newton.Equilibrium(x, 0.0, False, None, None, 1, 0, 1.0), continuation
+        return real(solver, x, v_target, continuation, rng, **kw)
 
-    monkeypatch.setattr(newton.NewtonSolver, "solve", solve)
+    monkeypatch.setattr(deflate_module, "find_equilibrium", solve)
     model = build_model(Material(FVK, NU), NV)
     checkpoints = []
     records, stop, _ = deflate(model, DeflationSettings(dv_max=0.16, seed=3), on_checkpoint=checkpoints.append)

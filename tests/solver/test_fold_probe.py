@@ -12,7 +12,7 @@ import pytest
 from shellinfer.solver.deflate import DeflationSettings, observe, pogorelov_cap, probe_folds, release_hold
 from shellinfer.solver.material import Material
 from shellinfer.solver.model import build_model
-from shellinfer.solver.newton import NewtonSolver
+from shellinfer.solver.newton import Continuation, NewtonSolver, find_equilibrium
 
 AXIS = np.array([0.7, 0.1, -0.7]) / np.linalg.norm([0.7, 0.1, -0.7])
 
@@ -22,19 +22,19 @@ def _w_state(fvk, nu, W, dv=0.6):
     v_t = model.volume0 * (1 - dv)
     x = model.project_volume(pogorelov_cap(model.geometry.x0, AXIS, dv * model.volume0, W, 0.06), v_t)
     solver = NewtonSolver(model)
-    solver.hold_dimple(x, AXIS)
-    eq = solver.solve(x, v_t, np.random.default_rng(0), max_iter=200)
+    eq, cont = find_equilibrium(solver, x, v_t, Continuation(hold=solver.hold_at(x, AXIS)), np.random.default_rng(0),
+                                max_iter=200)
     assert eq.converged and eq.stable
     ob = observe(model, eq.x)
     assert ob.state == "polygonal" and ob.folds == W
-    return model, solver, eq, ob, v_t
+    return model, (solver, cont), eq, ob, v_t
 
 
 def test_probe_switches_to_the_lower_energy_fold_branch():
-    model, solver, eq, ob, v_t = _w_state(60600, 0.5, 4)
+    model, (solver, cont), eq, ob, v_t = _w_state(60600, 0.5, 4)
     e4 = model.energy(eq.x)
-    new, note = probe_folds(model, solver, eq, ob, v_t, DeflationSettings(fold_probe_offsets=(2,)),
-                            np.random.default_rng(1))
+    new, note, _ = probe_folds(model, solver, eq, ob, v_t, DeflationSettings(fold_probe_offsets=(2,)),
+                               np.random.default_rng(1), cont)
     assert note.startswith("W4 -> W6")
     assert new.converged and new.stable
     assert model.energy(new.x) < e4 - 0.5  # measured 1.6 kappa lower
@@ -46,10 +46,10 @@ def test_probe_switches_to_the_lower_energy_fold_branch():
 def test_probe_never_raises_the_energy():
     """gamma = 9330, nu = 0.3: the W + 1, W + 2 caps relax (measured) to a W = 3 state 1.5 kappa
     below this W = 4 one; whatever is continued is converged, stable, at volume, and not higher."""
-    model, solver, eq, ob, v_t = _w_state(9330, 0.3, 4)
+    model, (solver, cont), eq, ob, v_t = _w_state(9330, 0.3, 4)
     e4 = model.energy(eq.x)
-    new, note = probe_folds(model, solver, eq, ob, v_t, DeflationSettings(fold_probe_offsets=(1, 2)),
-                            np.random.default_rng(1))
+    new, note, _ = probe_folds(model, solver, eq, ob, v_t, DeflationSettings(fold_probe_offsets=(1, 2)),
+                               np.random.default_rng(1), cont)
     assert new.converged and new.stable
     assert model.energy(new.x) <= e4 * (1 + 1e-9)
     assert abs(model.volume(new.x) - v_t) < 1e-9 * model.volume0
@@ -60,11 +60,11 @@ def test_hold_release_gives_a_free_equilibrium_of_lower_energy():
     """This procedural W = 4 state is held at the cap's own dimple position: the hold's reaction is
     measured at several % of DeltaP_Landau (tens of % of the pressure). Released, the free state
     is an equilibrium without the hold, of lower (or equal) energy at the same volume."""
-    model, solver, eq, ob, v_t = _w_state(60600, 0.5, 4)
+    model, (solver, cont), eq, ob, v_t = _w_state(60600, 0.5, 4)
     assert eq.hold_force > 0.01
-    new, note = release_hold(model, solver, eq, v_t, DeflationSettings(), np.random.default_rng(2))
+    new, note, cont = release_hold(model, solver, eq, v_t, DeflationSettings(), np.random.default_rng(2), cont)
     assert note.startswith("hold released"), note
     assert new.converged and new.stable and new.hold_force == 0.0
     assert model.energy(new.x) <= model.energy(eq.x) * (1 + 1e-9)
     assert abs(model.volume(new.x) - v_t) < 1e-9 * model.volume0
-    assert solver.hold is not None  # re-anchored for the next steps
+    assert cont.hold is not None  # re-anchored for the next steps

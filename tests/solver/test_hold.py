@@ -11,7 +11,7 @@ from shellinfer.solver.deflate import mirror_buckled
 from shellinfer.solver.linalg import BorderedPattern
 from shellinfer.solver.material import Material
 from shellinfer.solver.model import build_model
-from shellinfer.solver.newton import NewtonSolver
+from shellinfer.solver.newton import Continuation, NewtonSolver, find_equilibrium
 
 
 def test_bordered_pattern_with_three_columns_matches_dense():
@@ -46,14 +46,14 @@ def test_held_buckled_equilibrium():
     axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
     v_t = m.volume0 * (1 - 0.06)
     x = m.project_volume(mirror_buckled(m, v_t, axis), v_t)
-    solver.hold_dimple(x, axis)
-    C, targets, _ = solver.hold
-    np.testing.assert_allclose(C.T @ solver.project(x, v_t).ravel(), targets, atol=1e-10)
+    hold = solver.hold_at(x, axis)
+    C, targets = solver.hold_columns(hold.axis), hold.targets
+    np.testing.assert_allclose(C.T @ solver.project(x, v_t, hold).ravel(), targets, atol=1e-10)
     # A rigid translation leaves the constraints unchanged (translation invariant).
     np.testing.assert_allclose(C.T @ (x + np.array([0.1, -0.2, 0.05])).ravel(), targets, atol=1e-10)
-    eq = solver.solve(x, v_t, rng)
+    eq, cont = find_equilibrium(solver, x, v_t, Continuation(hold=hold), rng)
     assert eq.converged and eq.stable
-    assert eq.n_negative == 3
+    assert eq.n_negative == 3 and cont.hold is hold and cont.predictor_for(eq.x) is not None
     np.testing.assert_allclose(C.T @ eq.x.ravel(), targets, atol=1e-8)
     assert m.volume(eq.x) == pytest.approx(v_t, rel=1e-9)
     p = -eq.lam / mat.landau_pressure
@@ -63,5 +63,6 @@ def test_held_buckled_equilibrium():
     depth = 1.0 - np.linalg.norm(eq.x - eq.x.mean(0), axis=1)
     deepest = m.geometry.x0[np.argmax(depth)]
     assert deepest @ axis > 0.97
-    solver.release_dimple()
-    assert solver.n_constraints == 1 and solver.hold is None
+    # Releasing the hold forgets what referred to the held constraint set (the predictor's k = 3).
+    free = cont.with_hold(None)
+    assert free.hold is None and free.predictor is None and free.mu_pd is None

@@ -11,7 +11,7 @@ import pytest
 
 from shellinfer.solver import Material, simulate
 from shellinfer.solver.model import build_model
-from shellinfer.solver.newton import NewtonSolver
+from shellinfer.solver.newton import Continuation, NewtonSolver, find_equilibrium, tangent_predictor
 
 
 def test_prebuckling_pressure_follows_linear_law():
@@ -114,16 +114,16 @@ def test_gradient_first_check_finds_the_same_equilibrium():
     for check in (True, False):
         solver = NewtonSolver(model, NewtonSettings(check_gradient_first=check))
         rng = np.random.default_rng(0)
-        x, eqs = model.geometry.x0, []
+        x, eqs, cont = model.geometry.x0, [], Continuation()
         for dv in (0.004, 0.008, 0.012):
             v_t = model.volume0 * (1 - dv)
-            x0 = solver.tangent_predictor(x, v_t) if eqs else x
+            x0 = tangent_predictor(solver, cont, x, v_t) if eqs else x
             assert x0 is not None  # the factorisation behind the last step serves the predictor
-            eq = solver.solve(solver.project(x if x0 is None else x0, v_t), v_t, rng)
+            eq, cont = find_equilibrium(solver, solver.project(x if x0 is None else x0, v_t), v_t, cont, rng)
             assert eq.converged and eq.stable
             x = eq.x
             eqs.append(eq)
-        out[check] = (eqs, solver.factorizations, solver.gradient_checks)
+        out[check] = (eqs, solver.counters.factorizations, solver.counters.gradient_checks)
     (new, f_new, checks), (old, f_old, none) = out[True], out[False]
     assert checks >= 3 and none == 0 and f_new <= f_old - 3
     for a, b in zip(new, old):
@@ -156,14 +156,12 @@ def test_a_carried_over_shift_neither_stalls_the_solve_nor_outlives_a_failed_att
     assert ref.converged and ref.stable
 
     solver = NewtonSolver(model)
-    solver._mu_pd = 1e20
-    eq = solver.solve(x, v_t, np.random.default_rng(0))
+    huge = Continuation(mu_pd=1e20)
+    eq, _ = find_equilibrium(solver, x, v_t, huge, np.random.default_rng(0))
     assert eq.converged and eq.stable and eq.residual < 1e-6
 
-    solver = NewtonSolver(model)
-    solver._mu_pd = 1e20
-    failed = solver.solve(x, v_t, np.random.default_rng(0), max_iter=2)
-    assert not failed.converged
-    again = solver.solve(x, v_t, np.random.default_rng(0))
+    failed, cont = find_equilibrium(solver, x, v_t, huge, np.random.default_rng(0), max_iter=2)
+    assert not failed.converged and cont.mu_pd is None
+    again, _ = find_equilibrium(solver, x, v_t, cont, np.random.default_rng(0))
     assert again.converged and again.iterations == ref.iterations
     assert model.energy(again.x) == pytest.approx(model.energy(ref.x), rel=1e-12)

@@ -29,7 +29,8 @@ def test_a_checkpoint_of_the_earlier_solver_loads_and_resumes():
     assert st.k == 16 and len(st.records) == 17 and st.dvs[-1] == pytest.approx(0.06)
     assert st.x_last.shape == (642, 3) and st.x_prev.shape == (642, 3)
     assert st.hold is not None and st.predictor_at is not None and st.mu_pd is not None
-    np.testing.assert_array_equal(st.hold_axis, st.hold[0])  # read from the hold
+    np.testing.assert_array_equal(st.hold_axis, st.hold.axis)  # read from the hold
+    assert st.continuation.predictor.solve is None  # rebuilt on resume (restore_solver)
     assert c.dvs == st.dvs and c.records == st.records  # a checkpoint reads as its state
     assert [r.state for r in st.records][:2] == ["spherical", "spherical"] and st.records[-1].state != "spherical"
     # It continues (with this version's fingerprint, so that a version bump does not break the test).
@@ -66,7 +67,7 @@ def _continue(model, settings, state):
     """One advance from ``state`` restored into a fresh solver."""
     solver = NewtonSolver(model, settings.newton)
     rng = np.random.default_rng(settings.seed)
-    restore_solver(solver, rng, state, model.volume0 * (1.0 - state.dvs[-1]))
+    state = restore_solver(solver, rng, state, model.volume0 * (1.0 - state.dvs[-1]))
     return advance(model, solver, state, settings, rng)
 
 
