@@ -197,3 +197,29 @@ def test_a_failed_attempt_is_checkpointed_with_the_halved_step(monkeypatch):
     assert after.step == pytest.approx(before.step / 2, rel=1e-12)
     assert after.dvs == before.dvs and len(after.records) == len(before.records)
     assert len(checkpoints) == len(records) + 1
+
+
+def test_a_checkpoint_written_before_the_newton_thresholds_were_named_is_accepted():
+    """Solver 0.7.2 checkpoints lack the NewtonSettings fields that were literals in the loop
+    (local_residual, recheck_every, shift_*, ...): they are read at their defaults, which are those
+    literals, so such a run resumes; a value that differs from the default is still refused."""
+    from dataclasses import fields
+
+    from shellinfer.solver.checkpoint import DeflationCheckpoint, check_fingerprint, run_fingerprint
+    from shellinfer.solver.newton import NewtonSettings
+
+    model = build_model(Material(FVK, NU), 42)
+    expected = run_fingerprint(model, DeflationSettings())
+    old = json.loads(json.dumps(expected))
+    named = [f.name for f in fields(NewtonSettings)][NAMED_FROM:]
+    assert named[0] == "local_residual"
+    for name in named:
+        del old["settings"]["newton"][name]
+    check_fingerprint(DeflationCheckpoint(fingerprint=old, state=None), expected)
+    old["settings"]["newton"]["gtol"] = 1e-3
+    with pytest.raises(CheckpointError, match="newton"):
+        check_fingerprint(DeflationCheckpoint(fingerprint=old, state=None), expected)
+
+
+# Index of the first NewtonSettings field named with the solver's restructuring (2026-12-17).
+NAMED_FROM = 13
