@@ -1,29 +1,24 @@
 """Shape observables of a deflated shell (Quilliet 2012, secs. 4.1-4.2): state, dimple axis, rim,
 depth, folds W.
 
-Pure functions of the current positions and the mesh. Method:
+Pure functions of the current positions and the mesh. Method (docs/observe.md):
 - a sphere is fitted to the outer (undeformed) part; vertices well inside it form the
   depressed region (with the rest positions: moved inward along their rest normal by more
   than delta; without: r < R_fit - delta), split into connected components
   (several significant components: state ``multi``, reported, not hidden);
 - the dimple axis points from the sphere centre away from the centroid of the undeformed part;
-- the rim is the fold ridge around the depression: per azimuth, the centroid of the
-  squared mean curvature over the faces of the band around the region's boundary.
-  Its face-on radius is r_rim, its mean polar angle from the axis theta_rim; the rim outline
-  is the ridge's position (rho, z) in the meridian plane per azimuth, whose mode amplitude
-  a_W = sqrt(a_rho^2 + a_z^2) is tested below (face-on alone, a_rho = cos(theta) R a_theta
-  vanishes as the rim nears the equator);
-- W is the dominant azimuthal Fourier mode (m >= 2) of the depth undulation in an annulus
-  inside the rim (folds run inwards from the s-cones); the depression is ``polygonal``
-  when axisymmetry is lost (Quilliet 2012, sec. 4.1, first criterion): a mode W >= 3 (a
-  polygon; m = 2 is an oval rim) stands out of both the interior spectrum and the rim
-  outline's own noise floor (SNR > snr_threshold) with a rim amplitude a_W >= min_amplitude
-  r_rim (1 %, the image module's floor as well). The paper's second criterion, convex
-  zones of the rim seen face-on, is recorded as ``rim_convexity`` = a_W W^2 / r_rim (a sine
-  undulation of the rim loses convexity above 1) but not required: on 10,242-vertex
-  deflations (gamma 9330, nu 0.3) the W = 5 mode reaches SNR 25-40 and a_W/r_rim 3-4 % at
-  dV/V 0.3-0.6, where the paper finds polygonal shapes with W_deflated = 5.1, while
-  a_W W^2 / r_rim stays at 0.6-0.75.
+- the rim is the fold ridge around the depression: per azimuth, the mean position of the band
+  faces where the squared mean curvature peaks; its face-on radius is r_rim, its mean polar angle
+  from the axis theta_rim;
+- W is the number of s-cones, the corners of the rim where the folds meet it (sec. 4.1), counted
+  by solver/rim_corners.py (the definition the image module shares) on the depression's outline
+  seen along the axis: the level sets of the mean curvature between the concave inverted cap and
+  the convex rim (the concave region's tips are the s-cones), stereographic radius per azimuth.
+  ``polygonal`` when P(>= 3 corners) >= 1/2 (a polygon; two corners are an oval, one a lopsided
+  rim), with folds_sd and p_polygonal from the corners' prominences against the outline's noise.
+  The paper's second criterion, convex zones of the rim seen face-on, is recorded as
+  ``rim_convexity`` = a_W W^2 / r_rim (a_W: the rim's mode-W amplitude in the meridian plane).
+  Without face curvatures the outline is the level set of the inward displacement instead.
 """
 
 from __future__ import annotations
@@ -42,9 +37,16 @@ from .rim_corners import RimCorners, count_rim_corners
 #: A band face is on the rim's ridge when its squared mean curvature is at least this fraction of
 #: the largest in its azimuth bin.
 RIDGE_FRACTION = 0.5
-OUTLINE_LEVELS = (0.1, 0.2, 0.35, 0.5)
+#: Levels (times 1/R) of the vertex mean curvature whose level sets outline the depression: between
+#: the inverted cap (-2/R, in the convention where the sphere has +2/R) and its boundary with the rim.
 CURVATURE_LEVELS = (-1.0, -0.5, 0.0)
-EDGE_NOISE = 3.0
+#: Without face curvatures: levels of the inward displacement, times the depression threshold delta.
+OUTLINE_LEVELS = (0.1, 0.2, 0.35, 0.5)
+#: Outline noise floor EDGE_NOISE h^2 / (R rho) (relative). Calibrated on axisymmetric mirrored caps
+#: (opening angles 0.4-1.45 rad, three axes, 2,562 and 10,242 vertices): their outlines' largest
+#: spurious prominences are 3.3-6.6 h^2 / (R rho); with rim_corners.NOISE_FACTOR = 3 the threshold is
+#: 6 h^2 / (R rho) (1.5, as tried, reads some of these caps W = 3).
+EDGE_NOISE = 2.0
 
 
 @dataclass(frozen=True)
@@ -53,7 +55,7 @@ class ShapeObservation:
     n_dimples: int
     folds: int                      # W (0 unless polygonal)
     folds_candidate: int            # dominant mode even when not polygonal (diagnostic)
-    fold_snr: float                 # peak / median of the interior spectrum
+    fold_snr: float                 # median prominence of the W corners over the outline noise sd
     rim_convexity: float            # a_W W^2 / r_rim (> 1: the rim outline has convex zones)
     rim_radius_over_r: float
     rim_angle_rad: float
@@ -356,6 +358,8 @@ class SurfaceObservation:
     folds: int
     folds_candidate: int
     fold_snr: float
+    folds_sd: float
+    p_polygonal: float
     rim_radius_over_r: float
     rim_angle_rad: float
     depth_over_r: float
@@ -411,7 +415,8 @@ def observe_surface(x: np.ndarray, faces: np.ndarray, *, d_over_r: float = 0.0, 
         vertices=len(x), faces=len(faces), reference_radius_input=float(r0),
         dv_over_v=float(1.0 - volume / (4.0 / 3.0 * np.pi * r0**3)), dv_source=source,
         state=ob.state, n_dimples=ob.n_dimples, folds=ob.folds, folds_candidate=ob.folds_candidate,
-        fold_snr=ob.fold_snr, rim_radius_over_r=ob.rim_radius_over_r, rim_angle_rad=ob.rim_angle_rad,
-        depth_over_r=ob.depth_over_r, mean_edge_over_r=float(el.mean()),
+        fold_snr=ob.fold_snr, folds_sd=ob.folds_sd, p_polygonal=ob.p_polygonal,
+        rim_radius_over_r=ob.rim_radius_over_r, rim_angle_rad=ob.rim_angle_rad, depth_over_r=ob.depth_over_r,
+        mean_edge_over_r=float(el.mean()),
         hinge_angle_max_deg=float(np.degrees(theta.max())), folded_edges=folded_edge_count(theta),
     )

@@ -22,6 +22,49 @@ D_OVER_R = (12 * (1 - 0.3**2) / 9330) ** 0.5
 STATES = {"fvk9330_nu0.3_v10242_dv0.415.npz": (0.415, 5), "fvk9330_nu0.3_v10242_dv0.605.npz": (0.605, 4)}
 
 
+# The 2,562-vertex deflation at fvk 6.06e4, nu 0.5 (seed 0, Koiter bending; vertices only, faces of
+# build_reference(2562)), read axisymmetric or W 3-4 over dV/V 0.25-0.6 by the observer before
+# rim_corners (issue 21, class 5). W by eye on renders along the dimple axis (docs/observe.md).
+D_OVER_R_60600 = (12 * (1 - 0.5**2) / 60600) ** 0.5
+EYE_60600 = {"fvk60600_nu0.5_v2562_dv0.150.npz": (0.150, 6), "fvk60600_nu0.5_v2562_dv0.290.npz": (0.290, 7)}
+
+
+def _random_rotation(rng):
+    q = rng.standard_normal(4)
+    a, b, c, d = q / np.linalg.norm(q)
+    return np.array([[a * a + b * b - c * c - d * d, 2 * (b * c - a * d), 2 * (b * d + a * c)],
+                     [2 * (b * c + a * d), a * a - b * b + c * c - d * d, 2 * (c * d - a * b)],
+                     [2 * (b * d - a * c), 2 * (c * d + a * b), a * a - b * b - c * c + d * d]])
+
+
+@pytest.mark.parametrize("name", sorted(EYE_60600))
+def test_fvk60600_states_agree_with_the_eye(name):
+    """Within one fold of the eye count, polygonal, with and without the rest mesh."""
+    dv, eye = EYE_60600[name]
+    x = np.load(DATA / name)["vertices"].astype(float)
+    rest = build_reference(len(x))
+    for ob in (observe_surface(x, rest.faces, d_over_r=D_OVER_R_60600, x_rest=rest.x0),
+               observe_surface(x, rest.faces, d_over_r=D_OVER_R_60600)):
+        assert ob.state == "polygonal" and abs(ob.folds - eye) <= 1, ob
+        assert ob.dv_over_v == pytest.approx(dv, abs=0.02)
+
+
+@pytest.mark.parametrize("name", sorted(EYE_60600))
+def test_fvk60600_state_from_another_program(name):
+    """The same state as another program would write it: turned at random, moved, in micrometres,
+    vertices renumbered, no rest mesh: the same reading as the solver's own frame."""
+    rng = np.random.default_rng(7)
+    x = np.load(DATA / name)["vertices"].astype(float)
+    faces = build_reference(len(x)).faces
+    own = observe_surface(x, faces, d_over_r=D_OVER_R_60600)
+    perm = rng.permutation(len(x))
+    inv = np.argsort(perm)
+    y = 42.0 * x[perm] @ _random_rotation(rng).T + np.array([310.0, -55.0, 12.5])
+    ob = observe_surface(y, inv[faces])
+    assert (ob.state, ob.folds) == (own.state, own.folds)
+    assert ob.reference_radius_input == pytest.approx(42.0 * own.reference_radius_input, rel=0.01)
+
+
 def _fibonacci_sphere(n):
     """A sphere triangulated as the convex hull of a Fibonacci point set: irregular valences, no
     icosahedral symmetry (another program's mesh), outward faces."""
