@@ -25,6 +25,7 @@ from pathlib import Path
 
 SYMPY_VERSION = "1.14.0"
 TARGET = Path(__file__).resolve().parent.parent / "energy" / "_cotangent_numba.py"
+CALLER = TARGET.with_name("cotangent.py")
 
 
 def _sympy():
@@ -53,45 +54,63 @@ def _root_diff(sp, root, square):
     return d
 
 
+_FACE_TAIL = """\
+    for qq in range(8):  # x_v enters through e1 = x_j - x_v and e2 = x_k - x_v only
+        for c in range(3):
+            dq[qq, c] = -(dq[qq, 3 + c] + dq[qq, 6 + c])
+    if not want_hess:
+        return
+    for qq in range(8):
+        for a in range(3, 9):
+            for b in range(a + 1, 9):
+                hq[qq, b, a] = hq[qq, a, b]
+        for i in range(3, 9):
+            for c in range(3):
+                hq[qq, i, c] = -(hq[qq, i, 3 + c] + hq[qq, i, 6 + c])
+                hq[qq, c, i] = hq[qq, i, c]
+        for c in range(3):
+            for c2 in range(3):
+                hq[qq, c, c2] = -(hq[qq, 3 + c, c2] + hq[qq, 6 + c, c2])
+"""
+
+
 def _face_quantities(sp, out):
-    names = [f"{v}{c}" for v in "vjk" for c in "012"]
+    """The face's quantities as functions of its edge vectors e1 = x_j - x_v, e2 = x_k - x_v:
+    derivatives in (e1, e2) are those in (x_j, x_k), and d/dx_v = -(d/de1 + d/de2)."""
+    names = [f"e{i}{c}" for i in (1, 2) for c in range(3)]
     syms = sp.symbols(names)
-    xv, xj, xk = (sp.Matrix(syms[3 * i: 3 * i + 3]) for i in range(3))
-    N = (xj - xv).cross(xk - xv)
+    e1, e2 = sp.Matrix(syms[:3]), sp.Matrix(syms[3:])
+    N = e1.cross(e2)
     r = sp.Symbol("r")  # |N| = 2 A_f
     d = _root_diff(sp, r, N.dot(N))
     A = r / 2
-    gA = [d(A, s) for s in syms[:3]]
-    cot_j = (xv - xj).dot(xk - xj) / r  # cot of the angle at j
-    cot_k = (xv - xk).dot(xj - xk) / r
-    vor = ((xk - xv).dot(xk - xv) * cot_j + (xj - xv).dot(xj - xv) * cot_k) / 8
+    gA = [-(d(A, syms[c]) + d(A, syms[3 + c])) for c in range(3)]
+    cot_j = -e1.dot(e2 - e1) / r  # cot of the angle at j: (x_v - x_j).(x_k - x_j) / |N|
+    cot_k = -e2.dot(e1 - e2) / r
+    vor = (e2.dot(e2) * cot_j + e1.dot(e1) * cot_k) / 8
     quantities = gA + list(N) + [A, vor]
     exprs, targets, hexprs, htargets = [], [], [], []
     for q, e in enumerate(quantities):
         exprs.append(e)
         targets.append(f"q[{q}]")
-        for a in range(9):
+        for a in range(6):
             da = d(e, syms[a])
             exprs.append(da)
-            targets.append(f"dq[{q}, {a}]")
-            for b in range(a, 9):
+            targets.append(f"dq[{q}, {3 + a}]")
+            for b in range(a, 6):
                 hexprs.append(d(da, syms[b]))
-                htargets.append(f"hq[{q}, {a}, {b}]")
+                htargets.append(f"hq[{q}, {3 + a}, {3 + b}]")
     out.write("@numba.njit(cache=True, nogil=True)\n")
     out.write("def face_quantities(X, q, dq, hq, want_hess):\n")
     out.write('    """One face: X (9,) = [x_v, x_j, x_k]; fills q (8,), dq (8, 9) and, if want_hess,\n'
               '    hq (8, 9, 9) (both triangles)."""\n')
     for i, nm in enumerate(names):
-        out.write(f"    {nm} = X[{i}]\n")
-    _emit_block(sp, out, [N.dot(N)], ["r2"], "    ", prefix="w")
-    out.write("    r = numpy.sqrt(r2)\n")
+        out.write(f"    {nm} = X[{3 + i}] - X[{i % 3}]\n")
+    out.write(f"    r = numpy.sqrt({sp.printing.numpy.NumPyPrinter().doprint(N.dot(N))})\n")
     _emit_block(sp, out, exprs, targets, "    ")
     out.write("    if want_hess:\n")
     _emit_block(sp, out, hexprs, htargets, "        ")
-    out.write("        for qq in range(8):\n")
-    out.write("            for a in range(9):\n")
-    out.write("                for b in range(a + 1, 9):\n")
-    out.write("                    hq[qq, b, a] = hq[qq, a, b]\n")
+    out.write(_FACE_TAIL)
 
 
 def _vertex_psi(sp, out, fname, psi, zs, d, doc):
@@ -150,6 +169,9 @@ def main(argv=None) -> int:
         return 2
     if args.write:
         TARGET.write_text(text)
+        # numba's cache keys a function on its own file only: touch the assembly that calls
+        # these kernels so its cached machine code is rebuilt with them.
+        CALLER.touch()
         return 0
     if TARGET.read_text() != text:
         print(f"shellinfer: {TARGET} differs from its generator's output (run with --write)", file=sys.stderr)
