@@ -1,21 +1,114 @@
-"""Benchmark of the forward solver (not a test): one full deflation, timed.
+"""Benchmark of the forward solver (not a test): full deflations, timed, new and old side by side.
 
     python benchmarks/bench_solver.py [--vertices 10242] [--fvk 9330] [--poisson 0.3] [--dv-max 0.8]
-                                      [--bending koiter|cotangent|cotangent-perp] [--out DIR]
+                                      [--bending koiter|cotangent|cotangent-perp] [--seed 0]
+                                      [--old-python PATH] [--rounds 1] [--only new|old]
+                                      [--out DIR] [--resume]
 
-Prints wall time, time per equilibrium, Newton iterations, factorisations and their time,
-derivative time, the rest, the three costliest equilibria and peak memory (max RSS). Target (issue 2): <= 60 s and <= 2 GB at 10,242
-vertices on 2 cores; <= 5 min at 40,962. Surface Evolver on the same problem (fvk 9330, nu 0.5,
-measured by the project): 18.7 s per pre-buckling equilibrium at 10,242 vertices (docs/solver.md,
-"Surface Evolver comparisons").
+Each deflation runs in its own process (its peak memory is its own): with ``--old-python`` (the
+interpreter of another install of shellinfer, e.g. a virtual environment whose package points at a
+``git worktree`` of an earlier commit) the old and the new solver alternate, ``--rounds`` times
+(the order flips each round: the machine is shared and noisy), and one table prints both. Per run:
+wall time, equilibria, Newton iterations, factorisations (and analyses), the time in
+factorisations and in derivatives, the rest, peak memory (max RSS), the buckling points, W and the
+three costliest equilibria; then whether the two trajectories agree (same equilibria, states, W,
+largest relative pressure and energy difference). Targets (issue 20): <= 60 s and <= 2 GB at 10,242
+vertices on 2 cores; <= 10 min and <= 6 GB at 40,962.
+
+``--only new --out DIR --resume``: one run of the new solver writing its trajectory, summary and
+checkpoint to DIR, continued from DIR's checkpoint when there is one (long runs, e.g. 40,962
+vertices, in the background).
 """
 
 import argparse
 import json
+import os
 import platform
 import resource
+import subprocess
+import sys
 import tempfile
 import time
+from pathlib import Path
+
+
+def child(args):
+    """One timed deflation in this process; prints one JSON line (the last line of stdout)."""
+    from shellinfer.solver import simulate
+    import shellinfer.solver.newton as newton
+
+    # Compile the numba kernels outside the timed region (cached on disk afterwards).
+    simulate(1000, 0.3, vertices=42, dv_max=0.002, bending=args.bending)
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_solver_"))
+    resume = bool(args.resume and (out / "checkpoint.npz").exists())
+    t0 = time.perf_counter()
+    res = simulate(args.fvk, args.poisson, vertices=args.vertices, dv_max=args.dv_max, seed=args.seed,
+                   out_dir=out, bending=args.bending, resume=resume, final_mesh=False, mesh_dv=())
+    wall = time.perf_counter() - t0
+    s, tr = res.summary, res.trajectory
+    c = s["counters"]
+    per = tr["wall_seconds"].diff().fillna(tr["wall_seconds"].iloc[0])
+    top = per.sort_values(ascending=False).index[:3]
+    print(json.dumps(dict(
+        code=str(Path(newton.__file__).parent), vertices=s["vertices"], equilibria=s["steps"],
+        dv_reached=s["dv_reached"], stop_reason=s["stop_reason"], resumed=resume,
+        wall_s=wall, run_wall_s=s["wall_seconds"], newton_iterations=c["newton_iterations"],
+        factorizations=c["factorizations"], analyses=c.get("analyses"), gradient_checks=c.get("gradient_checks"),
+        factor_s=c["factor_seconds"], derivatives_s=c["derivative_seconds"], escapes=c["escapes"],
+        peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        buckle1_dv_over_v=s["buckle1_dv_over_v"], buckle1_pressure_over_landau=s["buckle1_pressure_over_landau"],
+        buckle1_theory=s["theory"]["buckle1_dv_over_v"], buckle2_dv_over_v=s["buckle2_dv_over_v"],
+        folds_deflated=s["folds_deflated"], trajectory=str(out / "trajectory.csv"),
+        slowest=[f"dV/V {tr.dv_over_v[i]:.4f}: {per[i]:.1f} s, {int(tr.newton_iterations[i])} its" for i in top])))
+
+
+def run_one(python, args, out=None):
+    """One child run with the given interpreter (cwd outside the repository: its root would shadow
+    the installed package); returns its JSON record."""
+    cmd = [python, os.path.abspath(__file__), "--child", "--vertices", str(args.vertices), "--fvk", str(args.fvk),
+           "--poisson", str(args.poisson), "--dv-max", str(args.dv_max), "--seed", str(args.seed),
+           "--bending", args.bending]
+    if out:
+        cmd += ["--out", str(out)] + (["--resume"] if args.resume else [])
+    proc = subprocess.run(cmd, cwd=tempfile.gettempdir(), capture_output=True, text=True)
+    if proc.returncode != 0:
+        sys.exit(f"bench_solver: the run with {python} failed:\n{proc.stderr[-3000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def agreement(new: dict, old: dict) -> dict:
+    """How far the two trajectories are apart."""
+    import numpy as np
+    import pandas as pd
+
+    a, b = pd.read_csv(new["trajectory"]), pd.read_csv(old["trajectory"])
+    n = min(len(a), len(b))
+    rel = lambda col: float(np.max(np.abs(a[col][:n] - b[col][:n]) / np.abs(b[col][:n])))  # noqa: E731
+    return dict(same_equilibria=len(a) == len(b), same_states=bool((a.state[:n] == b.state[:n]).all()),
+                same_w=bool((a.folds[:n] == b.folds[:n]).all()),
+                same_iterations=bool((a.newton_iterations[:n] == b.newton_iterations[:n]).all()),
+                pressure_max_rel_diff=rel("pressure_over_landau"), energy_max_rel_diff=rel("energy_total"))
+
+
+ROWS = ("wall_s", "equilibria", "newton_iterations", "factorizations", "analyses", "gradient_checks", "factor_s",
+        "derivatives_s", "other_s", "peak_rss_mb", "buckle1_dv_over_v", "buckle1_pressure_over_landau",
+        "buckle2_dv_over_v", "folds_deflated", "dv_reached", "stop_reason")
+
+
+def show(runs):
+    """One table: a column per run."""
+    for r in runs:
+        r["other_s"] = r["wall_s"] - r["factor_s"] - r["derivatives_s"]
+    names = [f"{r['label']}#{r['round']}" for r in runs]
+    print(f"{'':>30}  " + "  ".join(f"{n:>14}" for n in names))
+    for key in ROWS:
+        cells = []
+        for r in runs:
+            v = r.get(key)
+            cells.append(f"{v:>14.4g}" if isinstance(v, float) else f"{str(v)[:14]:>14}")
+        print(f"{key:>30}  " + "  ".join(cells))
+    for r, n in zip(runs, names):
+        print(f"{n}: {r['code']}; slowest: " + "; ".join(r["slowest"]))
 
 
 def main():
@@ -26,46 +119,34 @@ def main():
     ap.add_argument("--dv-max", type=float, default=0.8)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--bending", choices=("koiter", "cotangent", "cotangent-perp"), default="koiter")
-    ap.add_argument("--out", help="keep the run's trajectory, summary and meshes here (default: a temporary directory)")
+    ap.add_argument("--old-python", help="interpreter of the old solver's install (side by side)")
+    ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument("--only", choices=("new", "old"))
+    ap.add_argument("--out", help="--only: keep the run's trajectory, summary and checkpoint here")
+    ap.add_argument("--resume", action="store_true", help="--only with --out: continue from its checkpoint")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    from shellinfer.solver import simulate
-    import numba
-    from shellinfer.solver.linalg import backend_name
-
-    # Compile the numba kernels outside the timed region (cached on disk afterwards).
-    simulate(1000, 0.3, vertices=42, dv_max=0.002, bending=args.bending)
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        res = simulate(args.fvk, args.poisson, vertices=args.vertices, dv_max=args.dv_max, seed=args.seed,
-                       out_dir=args.out or tmp, bending=args.bending)
-        wall = time.perf_counter() - t0
-    s = res.summary
-    c = s["counters"]
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    out = {
-        "machine": f"{platform.machine()} {platform.processor() or ''} cores={__import__('os').cpu_count()}",
-        "linear_solver": backend_name(), "numba": numba.__version__,
-        "bending": args.bending, "vertices": s["vertices"], "fvk": args.fvk, "poisson": args.poisson,
-        "dv_reached": s["dv_reached"], "stop_reason": s["stop_reason"],
-        "equilibria": s["steps"], "wall_s": round(wall, 1), "s_per_equilibrium": round(wall / max(1, s["steps"]), 2),
-        "newton_iterations": c["newton_iterations"], "factorizations": c["factorizations"],
-        "analyses": c.get("analyses"), "gradient_checks": c.get("gradient_checks"),
-        "factor_s": round(c["factor_seconds"], 1), "derivatives_s": round(c["derivative_seconds"], 1),
-        "escapes": c["escapes"], "peak_rss_mb": round(peak_mb),
-        "buckle1_dv_over_v": s["buckle1_dv_over_v"], "buckle1_theory": s["theory"]["buckle1_dv_over_v"],
-        "buckle1_pressure_over_landau": s["buckle1_pressure_over_landau"],
-        "buckle2_dv_over_v": s["buckle2_dv_over_v"], "folds_deflated": s["folds_deflated"],
-    }
-    out["other_s"] = round(wall - c["factor_seconds"] - c["derivative_seconds"], 1)
-    # The costliest equilibria (a reorganisation of the folds can take a fifth of a run).
-    tr = res.trajectory
-    per = tr["wall_seconds"].diff().fillna(tr["wall_seconds"].iloc[0])
-    top = per.sort_values(ascending=False).index[:3]
-    out["slowest_equilibria"] = "; ".join(
-        f"dV/V {tr.dv_over_v[i]:.4f}: {per[i]:.1f} s, {int(tr.newton_iterations[i])} its" for i in top)
-    for k, v in out.items():
-        print(f"{k:>30}: {v}")
-    print(json.dumps(out))
+    if args.child:
+        return child(args)
+    pythons = {"new": sys.executable}
+    if args.old_python:
+        pythons["old"] = args.old_python
+    labels = [args.only] if args.only else list(pythons)
+    print(f"machine: {platform.machine()} cores={os.cpu_count()}, load {os.getloadavg()[0]:.1f}; "
+          f"{args.vertices} vertices, fvk {args.fvk:g}, nu {args.poisson:g}, dV/V to {args.dv_max}", flush=True)
+    runs = []
+    for k in range(1 if args.only else args.rounds):
+        for label in (labels if k % 2 == 0 else labels[::-1]):
+            r = run_one(pythons[label], args, args.out if args.only else None)
+            r.update(label=label, round=k + 1, load_after=os.getloadavg()[0])
+            print(f"  {label} round {k + 1}: {r['wall_s']:.1f} s, load {r['load_after']:.1f}; {json.dumps(r)}", flush=True)
+            runs.append(r)
+    show(runs)
+    if "old" in labels and "new" in labels:
+        new = next(r for r in runs if r["label"] == "new")
+        old = next(r for r in runs if r["label"] == "old")
+        print("agreement new vs old:", json.dumps(agreement(new, old)))
+    print(json.dumps(runs))
 
 
 if __name__ == "__main__":
