@@ -1,7 +1,8 @@
 """Generate the numba kernels of the paper's vertex-form bending energy (energy/cotangent.py).
 
 Per face (v, j, k) (counter-clockwise, outward) and its vertex v, eight quantities and their
-first and second derivatives in the face's 9 coordinates:
+first and second derivatives in the face's 9 coordinates (derived in its edge vectors
+e1 = x_j - x_v, e2 = x_k - x_v, the x_v rows and columns by d/dx_v = -(d/de1 + d/de2)):
     gA = dA_f/dx_v            (3)  the face's share of the vertex's area gradient
     N  = (x_j - x_v) x (x_k - x_v)  (3)  twice the face's vector area
     A  = |N| / 2              (1)  face area
@@ -37,8 +38,8 @@ def _sympy():
     return sympy
 
 
-def _emit_block(sp, out, exprs, names_out, indent, prefix="t"):
-    repl, reduced = sp.cse(exprs, symbols=sp.numbered_symbols(prefix))
+def _emit_block(sp, out, exprs, names_out, indent):
+    repl, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t"))
     printer = sp.printing.numpy.NumPyPrinter()
     for sym, e in repl:
         out.write(f"{indent}{sym} = {printer.doprint(e)}\n")
