@@ -143,8 +143,9 @@ class CotangentShellModel(ShellModel):
     """The same shell with the paper's vertex form of the bending energy minimised instead of
     the Koiter one (energy/cotangent.py): sum_v a_v [1/2 (c_v - c0*)^2 + gamma_eff], cotangent
     mean curvature on mixed Voronoi areas, plus |g_t|^2 / 2a (the tangential part of the
-    discrete mean-curvature vector) unless ``perp`` (Surface Evolver's star_perp form, which
-    drops it and is unsound when minimised). The Koiter energy is still reported
+    discrete mean-curvature vector); or, with ``perp``, Surface Evolver's
+    star_perp_sq_mean_curvature exactly (a_v = A_star/3, c_v = 6 g_v . N_v / |N_v|^2, no
+    tangential term; energy/cotangent.py). The Koiter energy is still reported
     (energy_koiter) as a cross-check. Hessian pattern: the union of the vertex stars (the
     same pattern as the Koiter stencils' on an icosphere)."""
 
@@ -176,7 +177,7 @@ class CotangentShellModel(ShellModel):
         includes the tangential term |g_t|^2 / 2a unless perp)."""
         g, m = self.geometry, self.material
         e_s = stretching.energy(x, g.faces, self.alpha0, self.C_stretch)
-        a, s, c, g2 = cotangent.vertex_terms(x, g.faces, g.n_vertices)
+        a, s, c, g2 = cotangent.vertex_terms(x, g.faces, g.n_vertices, self.perp)
         e_b = float(0.5 * m.bending_modulus * np.sum(a * (c - m.spontaneous_curvature_eff) ** 2))
         if not self.perp:
             e_b += float(0.5 * m.bending_modulus * np.sum((g2 - s * s) / a))
@@ -209,7 +210,7 @@ BENDING_FORMS = {
                   "diverges when faces fold onto each other)",
     "cotangent": "vertex-form bending on the cotangent mean-curvature vector, mixed Voronoi areas (Quilliet 2012, eq. (6))",
     "cotangent-perp": "vertex-form bending on the normal part of the cotangent mean-curvature vector "
-                      "(Surface Evolver's star_perp form), mixed Voronoi areas",
+                      "on A_star/3 (Surface Evolver's star_perp_sq_mean_curvature, exactly)",
 }
 
 
@@ -219,7 +220,7 @@ def build_model(material: Material, vertices: int, bending_form: str = "koiter")
     h tan(theta/2) instead of h sin(theta/2): equal to first order, so the same continuum limit,
     but a fold of the mesh costs unbounded energy), 'cotangent' (the paper's vertex form with the whole
     mean-curvature vector) or 'cotangent-perp' (its normal part only, as Surface Evolver's
-    star_perp_sq_mean_curvature; has spurious mesh modes, for comparison only)."""
+    star_perp_sq_mean_curvature exactly; for comparison with it, not force-free at rest)."""
     if bending_form not in BENDING_FORMS:
         raise ValueError(f"bending form must be one of {tuple(BENDING_FORMS)}, got {bending_form!r}")
     return model_on(material, build_reference(vertices), bending_form)

@@ -74,8 +74,7 @@ def test_assembled_model_derivatives(model):
     assert np.abs(fdv - HV @ d).max() < 1e-6 * np.abs(fdv).max()
 
 
-@pytest.mark.parametrize("form", ["cotangent", pytest.param("cotangent-perp", marks=pytest.mark.xfail(
-    strict=True, reason="model.CotangentShellModel.energy_terms calls cotangent.vertex_terms without perp"))])
+@pytest.mark.parametrize("form", ["cotangent", "cotangent-perp"])
 def test_energy_terms_sum_to_the_energy(form):
     model = build_model(Material(fvk=2.0e4, poisson=0.3), 642, form)
     x = _deformed(model, seed=2)
