@@ -135,8 +135,20 @@ class FourierCurve:
         return np.sqrt((self.se_cos ** 2 + self.se_sin ** 2) / 2.0)
 
 
-def fit_fourier(phi, r, order: int, *, corr_len: float = 1.0, n_iter: int = 5) -> FourierCurve | None:
-    """Robust linear least-squares Fourier series of r(phi), order K, dropping > 3.5 robust sigma outliers."""
+# Curvature penalty of the Fourier fit, relative to the data's weight at the highest order (see fit_fourier).
+SMOOTH_REL = 1e-3
+
+
+def fit_fourier(phi, r, order: int, *, corr_len: float = 1.0, n_iter: int = 5,
+                smooth: float = SMOOTH_REL) -> FourierCurve | None:
+    """Robust linear least-squares Fourier series of r(phi), order K, dropping > 3.5 robust sigma outliers.
+
+    A small curvature penalty lam sum_k k^4 (a_k^2 + b_k^2) (the integral of (d2r/dphi2)^2), with
+    lam = smooth (n / 2) / K^4, i.e. ``smooth`` of the data's own weight at k = K, fixes the combinations
+    that the points do not determine: without it an order-48 series diverges through a gap of a few
+    degrees left by missing or rejected points (seen as a spike to the outline, and a broadband spectrum
+    that hid the fold harmonics); where points are dense it changes nothing measurable.
+    """
     phi = np.asarray(phi, float)
     r = np.asarray(r, float)
     k = np.arange(order + 1)
@@ -144,21 +156,145 @@ def fit_fourier(phi, r, order: int, *, corr_len: float = 1.0, n_iter: int = 5) -
     keep = np.isfinite(r)
     if keep.sum() < 2 * order + 8:
         return None
+    lam = smooth * 0.5 * len(phi) / max(order, 1) ** 4
+    pen = lam * np.concatenate([k, k[1:]]).astype(float) ** 4
+
+    def solve(rows):
+        G = A[rows].T @ A[rows] + np.diag(pen)
+        return np.linalg.solve(G, A[rows].T @ r[rows]), G
+
     for _ in range(n_iter):
-        c, *_ = np.linalg.lstsq(A[keep], r[keep], rcond=None)
+        c, _G = solve(keep)
         res = r - A @ c
         sig = 1.4826 * np.median(np.abs(res[keep]))
         new = np.isfinite(r) & (np.abs(res) <= max(3.5 * sig, 1e-3))
         if new.sum() < 2 * order + 8 or np.array_equal(new, keep):
             break
         keep = new
-    c, *_ = np.linalg.lstsq(A[keep], r[keep], rcond=None)
+    c, G = solve(keep)
     res = (r - A @ c)[keep]
     dof = max(keep.sum() - A.shape[1], 1)
     s2 = float(res @ res) / dof
-    cov = s2 * np.linalg.pinv(A[keep].T @ A[keep]) * max(corr_len, 1.0)
+    Gi = np.linalg.inv(G)
+    cov = s2 * (Gi @ (A[keep].T @ A[keep]) @ Gi) * max(corr_len, 1.0)
     se = np.sqrt(np.clip(np.diag(cov), 0, None))
     n = order + 1
     cc, ss = c[:n], np.concatenate([[0.0], c[n:]])
     sc, sss = se[:n], np.concatenate([[0.0], se[n:]])
     return FourierCurve(cc, ss, sc, sss, float(np.sqrt(s2)), float(keep.sum() / max(corr_len, 1.0)), keep)
+
+
+@dataclass(frozen=True)
+class EllipseFit:
+    """Closed curve p(t) = c + M (cos t, sin t) fitted to points (pixels, y down as in the image).
+
+    ``M`` (2 x 2) maps the unit circle onto the ellipse; ``a`` >= ``b`` are its semi-axes (the singular
+    values of M), ``minor_dir`` the unit image vector of the minor axis. ``cov`` is the covariance of
+    (cx, cy, M00, M01, M10, M11); ``a_sd``, ``b_sd`` propagate it. A tilted circle projects to such an
+    ellipse (orthographic view): its centre is the projected centre, ``a`` the circle's radius.
+    """
+
+    cx: float
+    cy: float
+    M: np.ndarray
+    a: float
+    b: float
+    a_sd: float
+    b_sd: float
+    minor_dir: np.ndarray
+    cov: np.ndarray
+    rms: float
+    inliers: np.ndarray
+
+    def to_frame(self, x, y):
+        """Points -> (t, rho) in the ellipse's own frame, u = M^-1 (p - c) = rho (cos t, sin t)."""
+        u = np.linalg.solve(self.M, np.vstack([np.asarray(x, float) - self.cx, np.asarray(y, float) - self.cy]))
+        return np.arctan2(u[1], u[0]), np.hypot(u[0], u[1])
+
+    def from_frame(self, t, rho):
+        """(t, rho) in the ellipse's frame -> image points (x, y)."""
+        u = np.vstack([rho * np.cos(t), rho * np.sin(t)])
+        p = self.M @ u
+        return self.cx + p[0], self.cy + p[1]
+
+
+def _axes(m):
+    s = np.linalg.svd(np.asarray(m, float).reshape(2, 2), compute_uv=False)
+    return s[0], s[1]
+
+
+def _conic_start(x, y):
+    """Centre and M of the algebraic conic fit (A x^2 + B xy + C y^2 + D x + E y + F = 0, |coef| = 1, on
+    centred and scaled points): exact for points on an ellipse; the circle through the points' mean if
+    the conic is not an ellipse."""
+    m = np.array([np.mean(x), np.mean(y)])
+    s = float(np.mean(np.hypot(x - m[0], y - m[1]))) or 1.0
+    u, v = (x - m[0]) / s, (y - m[1]) / s
+    D = np.column_stack([u * u, u * v, v * v, u, v, np.ones_like(u)])
+    A, B, C, Dx, Ey, F = np.linalg.svd(D, full_matrices=False)[2][-1]
+    Q = np.array([[A, B / 2], [B / 2, C]])
+    if np.linalg.det(Q) > 0:
+        c = np.linalg.solve(2 * Q, -np.array([Dx, Ey]))
+        f = F + 0.5 * (Dx * c[0] + Ey * c[1])
+        lam, V = np.linalg.eigh(Q)
+        if np.all(-f / lam > 0):
+            return m + s * c, s * V @ np.diag(np.sqrt(-f / lam))
+    return m, np.eye(2) * s
+
+
+def fit_ellipse(x, y, *, corr_len: float = 1.0, n_iter: int = 200) -> EllipseFit | None:
+    """Ellipse p_i = c + M (cos t_i, sin t_i) by alternating least squares (robust, 3.5 sigma).
+
+    For fixed parameters t_i the model is linear in (c, M); t_i is then re-read as the angle of
+    M^-1 (p_i - c). Started from the circle fit, this converges in a few passes for the near-circular
+    to 0.6-axis-ratio curves of tilted rims (linearly: up to n_iter passes, stopping at 1e-6 px). A W-fold modulation (W >= 3) of the points is orthogonal to
+    the model's harmonics (0 and 1 in t) and stays in the residuals. The covariance is the linear
+    least-squares one, s^2 (A^T A)^-1, inflated by ``corr_len`` (neighbouring rim points are correlated).
+    Returns None with fewer than 12 points.
+    """
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ok = np.isfinite(x) & np.isfinite(y)
+    if ok.sum() < 12:
+        return None
+    keep = ok.copy()
+    c, M = _conic_start(x[ok], y[ok])
+    P = np.vstack([x, y])
+    for it in range(n_iter):
+        u = np.linalg.solve(M, np.where(ok, P - c[:, None], 0.0))
+        t = np.arctan2(u[1], u[0])
+        A = np.column_stack([np.ones_like(t), np.cos(t), np.sin(t)])  # x = cx + M00 cos + M01 sin
+        cx_, *_ = np.linalg.lstsq(A[keep], x[keep], rcond=None)
+        cy_, *_ = np.linalg.lstsq(A[keep], y[keep], rcond=None)
+        c_new = np.array([cx_[0], cy_[0]])
+        M_new = np.array([[cx_[1], cx_[2]], [cy_[1], cy_[2]]])
+        if abs(np.linalg.det(M_new)) < 1e-9:
+            return None
+        res = np.hypot(x - (A @ cx_), y - (A @ cy_))
+        sig = 1.4826 * np.median(res[keep])
+        new = ok & (res <= max(3.5 * sig, 1e-3))
+        done = np.allclose(M_new, M, atol=1e-6) and np.allclose(c_new, c, atol=1e-6) and np.array_equal(new, keep)
+        c, M = c_new, M_new
+        if new.sum() >= 12:
+            keep = new
+        if done:
+            break
+    n = int(keep.sum())
+    rx, ry = x[keep] - A[keep] @ cx_, y[keep] - A[keep] @ cy_
+    s2 = float(rx @ rx + ry @ ry) / max(2 * n - 6, 1)
+    G = np.linalg.pinv(A[keep].T @ A[keep]) * s2 * max(corr_len, 1.0)
+    cov = np.zeros((6, 6))
+    cov[np.ix_([0, 2, 3], [0, 2, 3])] = G
+    cov[np.ix_([1, 4, 5], [1, 4, 5])] = G
+    # Semi-axes' sd by a finite-difference Jacobian of the singular values in (M00, M01, M10, M11).
+    m0 = M.ravel()
+    J = np.zeros((2, 4))
+    for k in range(4):
+        h = 1e-6 * max(1.0, abs(m0[k]))
+        e = np.zeros(4)
+        e[k] = h
+        J[:, k] = (np.array(_axes(m0 + e)) - np.array(_axes(m0 - e))) / (2 * h)
+    cm = cov[2:, 2:]
+    sab = np.sqrt(np.clip(np.diag(J @ cm @ J.T), 0, None))
+    U, S, _ = np.linalg.svd(M)
+    return EllipseFit(float(c[0]), float(c[1]), M, float(S[0]), float(S[1]), float(sab[0]), float(sab[1]),
+                      U[:, 1].copy(), cov, float(np.sqrt(s2)), keep)

@@ -32,6 +32,7 @@ EVIDENCE_MIN = 5.0  # ln Bayes factor: "very strong" on the Kass-Raftery scale
 # several per cent (procedural test shapes: >= 2.4 %); a significant but sub-per-cent undulation is
 # shading, pixel or mesh texture (a solver bowl on its icosahedral 2,562-vertex mesh: 0.4 %, W = 5).
 MODULATION_MIN = 0.01
+FOURIER_ORDER_CREASES = 48  # harmonics of the crease profile scored (3 W for W = 15 is 45)
 
 
 @dataclass(frozen=True)
@@ -74,6 +75,22 @@ def _evidence(z2: np.ndarray, n_eff: float) -> np.ndarray:
         terms = np.cumsum([z2[m * w] / 2.0 - pen for m in range(1, N_HARM + 1) if m * w <= K])
         L[w] = terms.max()
     return L
+
+
+def _streak_profile_frame(img, rim: RimFit, ellipse):
+    """As _streak_profile, in a tilted dimple's own frame: the annulus 0.35..0.85 of the rim, mapped
+    through the rim's ellipse (image point = ellipse.from_frame(t, f rho(t)))."""
+    import cv2
+
+    rho = rim.curve(rim.phi) / ellipse.a
+    fr = np.linspace(0.35, 0.85, 24)
+    T = np.repeat(rim.phi[:, None], len(fr), 1)
+    x, y = ellipse.from_frame(T.ravel(), (fr[None, :] * rho[:, None]).ravel())
+    S = cv2.remap(np.asarray(img, np.float32), x.reshape(T.shape).astype(np.float32), y.reshape(T.shape).astype(np.float32),
+                  cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan).astype(float)
+    S = S - np.nanmean(S, axis=0, keepdims=True)
+    q = np.nanmean(S, axis=1)
+    return np.nan_to_num(q - np.nanmean(q))
 
 
 def _streak_profile(img, cx, cy, rim: RimFit):
@@ -129,8 +146,12 @@ def _corner_count(rim: RimFit) -> int | None:
     return find_peaks_circular(d, 0.3 * span)
 
 
-def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit) -> FoldCount:
-    """W, its sd and confidence, and the corner angles, from a found rim (see module docstring)."""
+def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit, ellipse=None) -> FoldCount:
+    """W, its sd and confidence, and the corner angles, from a found rim (see module docstring).
+
+    ``ellipse`` (fitting.EllipseFit): the rim is given in a tilted dimple's own frame (tilt.rim_in_frame:
+    phi is the frame's angle t), and the streak annulus is read through that ellipse; the angles returned
+    are then frame angles t."""
     c = rim.curve
     amp2 = c.coef_cos ** 2 + c.coef_sin ** 2
     z2_rim = _chi2(amp2)
@@ -138,7 +159,7 @@ def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit) -> FoldCount
     n_eff = len(rim.phi) / 2.0
     L_rim = _evidence(z2_rim, n_eff)
 
-    q = _streak_profile(img, cx, cy, rim)
+    q = _streak_profile(img, cx, cy, rim) if ellipse is None else _streak_profile_frame(img, rim, ellipse)
     B = np.abs(np.fft.rfft(q)) ** 2
     K = len(c.coef_cos) - 1
     z2_int = _chi2(B[:K + 1])
@@ -206,3 +227,68 @@ def _corner_angles(rim: RimFit, w: int, q: np.ndarray) -> tuple:
     f = np.fft.rfft(q)
     phase = -np.angle(f[w]) / w
     return tuple(sorted(np.mod(phase + 2 * np.pi * np.arange(w) / w, 2 * np.pi)))
+
+
+# Crease count without a rim (deep depressions, rim in the outline band): the angular intensity profile of
+# the annulus CREASE_BAND (units of R, about the capsule centre) must show W-fold structure with this ln
+# Bayes factor (stricter than EVIDENCE_MIN: no rim supports it), for W in W_MIN..CREASE_W_MAX.
+CREASE_BAND = (0.4, 0.85)
+CREASE_EVIDENCE_MIN = 10.0
+CREASE_W_MAX = 15
+CREASE_PEAK_RATIO = 2.0
+
+
+@dataclass(frozen=True)
+class CreaseCount:
+    folds: int
+    folds_sd: float
+    confidence: float
+    evidence: float
+    angles_rad: tuple
+
+
+def crease_profile(img, cx, cy, R, n_phi: int = 720) -> np.ndarray:
+    """Angular profile of the annulus CREASE_BAND x R about (cx, cy), each radius' azimuthal mean removed."""
+    lo, hi = CREASE_BAND
+    dr = max(1.0, R / 256.0)
+    _, _, P = polar_map(img, cx, cy, lo * R, hi * R, max(8, int((hi - lo) * R / dr)), n_phi=n_phi,
+                        blur=0.5 * dr if dr > 1 else 0.0)
+    P = P - np.nanmean(P, axis=0, keepdims=True)
+    q = np.nanmean(P, axis=1)
+    return np.nan_to_num(q - np.nanmean(q))
+
+
+def count_creases(img, cx, cy, R) -> CreaseCount | None:
+    """W from the fold creases alone, where no rim was found inside the searched band.
+
+    A fold is a radial crease running in from its s-cone (Quilliet 2012 sec. 4), so a depression whose rim
+    lies in the outline band (deep states) still shows W radial streaks across the disc in any imaging
+    mode with contrast, where a sphere shows none (its shading varies with azimuth only through the
+    lighting, k <= 2). The streak spectrum is scored with the rim's nested-harmonic evidence (W, 2W, 3W);
+    None when no W in W_MIN..CREASE_W_MAX reaches CREASE_EVIDENCE_MIN.
+    """
+    q = crease_profile(img, cx, cy, R)
+    B = np.abs(np.fft.rfft(q)) ** 2
+    K = min(FOURIER_ORDER_CREASES, len(B) - 1)
+    z2 = _chi2(B[:K + 1])
+    z2[:3] = 0.0
+    L = _evidence(z2, len(q) / 2.0)
+    L[CREASE_W_MAX + 1:] = -np.inf
+    ok = np.isfinite(L)
+    if not ok.any() or np.max(L[ok]) < CREASE_EVIDENCE_MIN:
+        return None
+    ws = np.arange(len(L))[ok]
+    best = int(ws[np.argmax(L[ok])])
+    # W narrow creases make a comb: the W-th harmonic is a peak over its neighbours. A smooth, localised
+    # shading feature (a specular highlight in the annulus) has a smooth red spectrum that the local floor
+    # alone would read as a low W.
+    if not B[best] > CREASE_PEAK_RATIO * max(B[best - 1], B[best + 1]):
+        return None
+    logs = np.concatenate([[0.0], L[ok]])
+    p = np.exp(logs - logs.max())
+    p /= p.sum()
+    sd = float(np.sqrt(np.sum(p[1:] * (ws - best) ** 2) + p[0] * best ** 2))
+    f = np.fft.rfft(q)
+    phase = -np.angle(f[best]) / best
+    angles = tuple(sorted(np.mod(phase + 2 * np.pi * np.arange(best) / best, 2 * np.pi)))
+    return CreaseCount(best, sd, float(p[1:][ws == best][0]), float(L[best]), angles)

@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from ..errors import MeasurementError
-from .folds import count_folds
+from .folds import count_creases, count_folds
 from .io import read_pages
 from .outline import find_candidates, refine_outline
-from .rim import RIM_SEARCH_LO, find_rim
+from .fitting import fit_fourier
+from .rim import RIM_SEARCH_LO, find_rim, fourier_order
+from .tilt import estimate_tilt, rim_in_frame
 
 log = logging.getLogger(__name__)
 
@@ -37,8 +39,7 @@ def dv_over_v_cap(rim_radius, radius, rim_radius_sd=0.0, radius_sd=0.0):
     if rho >= 1.0:
         return math.pi / 2, 1.0, math.inf
     th = math.asin(rho)
-    c = math.cos(th)
-    dv = (1 - c) ** 2 * (2 + c) / 2
+    dv = dv_over_v_angle(th, 0.0)[0]
     sd_rho = math.hypot(rim_radius_sd / radius, rho * radius_sd / radius)
     return th, dv, 1.5 * rho ** 3 / math.sqrt(1 - rho * rho) * sd_rho
 
@@ -76,7 +77,19 @@ class CapsuleMeasurement:
     rim_modulation: float = NAN  # rms of r(phi) - r0 (harmonics >= 2) relative to r0
     rim_clipped_fraction: float = 0.0  # azimuths with the rim at the outer search limit (see docs/image.md)
     outline_modulation: float = 0.0  # largest significant outline harmonic (order >= 2) relative to R
+    # Tilt of the dimple axis from the line of sight (rim seen as an ellipse, see docs/image.md "Tilt"):
+    # angle, sd, the image direction the axis leans to, the rim's axis ratio b / a (= cos tilt).
+    # NaN without a rim; tilt_used says whether the rim radius, dV/V and W were read in the tilted frame.
+    tilt_rad: float = NAN
+    tilt_sd_rad: float = NAN
+    tilt_azimuth_rad: float = NAN
+    rim_axis_ratio: float = NAN
+    tilt_used: bool = False
+    # For the overlay, not the CSV: the rim curve as found and the fold tips, image points (x, y) in px.
+    rim_curve_px: tuple = field(default=(), repr=False)
+    fold_tips_px: tuple = field(default=(), repr=False)
 
+    _NOT_IN_CSV = ("rim_curve_px", "fold_tips_px")
     _LENGTHS = ("capsule_x", "capsule_y", "capsule_radius", "capsule_radius_sd", "rim_x", "rim_y",
                 "rim_radius", "rim_radius_sd")
 
@@ -84,6 +97,8 @@ class CapsuleMeasurement:
         """CSV row: every field (fold angles as a ';'-joined list), plus ``*_um`` lengths given a pixel size."""
         row = {}
         for f in fields(self):
+            if f.name in self._NOT_IN_CSV:
+                continue
             v = getattr(self, f.name)
             if f.name == "fold_angles_rad":
                 v = ";".join(f"{a:.4f}" for a in v)
@@ -135,9 +150,11 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
                          "depression reaches the silhouette") if deformed else ""
         if not rim.found:
             if deformed and rim.coverage >= 0.75:
-                out.append(CapsuleMeasurement(**base, state="unknown", error=f"{deformed_note}; rim not measured",
-                                              rim_clipped_fraction=rim.clipped_fraction))
-            elif rim.coverage < 0.75 or "too small" in rim.reason or "not separable" in rim.reason:
+                out.append(_creases_or_sphere(img, fit, rim, base, r_sd, f"{deformed_note}; rim not measured",
+                                              state="unknown"))
+            elif "not separable" in rim.reason and rim.coverage >= 0.75:
+                out.append(_creases_or_sphere(img, fit, rim, base, r_sd, rim.reason, state="unknown"))
+            elif rim.coverage < 0.75 or "too small" in rim.reason:
                 out.append(CapsuleMeasurement(**base, state="unknown", error=rim.reason,
                                               rim_clipped_fraction=rim.clipped_fraction))
             else:
@@ -147,49 +164,135 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
                 note = (f"no rim between {lo:.2f} R and {hi:.2f} R; a depression with its rim outside that band "
                         f"(opening angle below {math.degrees(math.asin(lo)):.0f} or above {math.degrees(math.asin(min(hi, 1.0))):.0f} deg, "
                         f"dV/V above {dv_over_v_cap(hi, 1.0)[1]:.2f}) shades like a sphere face-on and is not excluded")
-                out.append(CapsuleMeasurement(**base, state="spherical", rim_angle_rad=0.0, dv_over_v=0.0,
-                                              folds=0, folds_sd=NAN, error=note))
+                out.append(_creases_or_sphere(img, fit, rim, base, r_sd, note))
             continue
-        r_rim, r_rim_sd, note = rim.radius_px, rim.radius_sd_px, ""
-        if rim.clipped_fraction > CLIPPED_MIN:
-            # Censored rim: on a fraction f of azimuths it sits at the search limit and may really lie
-            # anywhere out to the outline, so the mean radius lies in [r0, r0 + f (R - r_limit)]. Report
-            # the middle of that range with its half-width added to the sd (never the clipped value alone).
-            f = rim.clipped_fraction
-            half = 0.5 * f * max(fit.r - rim.search_limit_px, 0.0)
-            r_rim, r_rim_sd = rim.radius_px + half, math.hypot(rim.radius_sd_px, half)
-            note = (f"rim at the outer search limit ({rim.search_limit_px / fit.r:.2f} R) on {100 * f:.0f} % of "
-                    "azimuths: rim radius and dV/V censored, their sd spans the possible range")
-        if deformed:
-            # The rim lies somewhere between the feature found and the outline: report the middle of
-            # [r0, R] with the half-width in the sd (this range contains the clipped one above).
-            half = 0.5 * max(fit.r - rim.radius_px, 0.0)
-            r_rim, r_rim_sd = rim.radius_px + half, math.hypot(rim.radius_sd_px, half)
-            note = f"{deformed_note}: rim radius and dV/V censored, their sd spans [rim found, R]"
-        th, dv, dv_sd = dv_over_v_cap(r_rim, fit.r, r_rim_sd, r_sd)
-        fc = count_folds(img, fit.x, fit.y, rim)
-        c = rim.curve
-        k = np.arange(len(c.coef_cos))
-        modulation = float(np.sqrt(np.sum(c.coef_cos[k >= 2] ** 2 + c.coef_sin[k >= 2] ** 2) / 2) / rim.radius_px)
-        if fc.state == "polygonal":
-            # The inverted-cap volume is a model: a polygonal rim adds a model error of the size of its
-            # modulation (same derivative as the rim-radius error).
-            _, _, dv_mod = dv_over_v_cap(r_rim, fit.r, modulation * r_rim, 0.0)
-            dv_sd = math.hypot(dv_sd, dv_mod)
-        folds, folds_sd, conf, state, angles = (fc.folds if fc.state == "polygonal" else 0, fc.folds_sd,
-                                                fc.confidence, fc.state, fc.angles_rad)
-        if deformed and fc.state != "polygonal" and fit.modulation_order >= 3:
-            # An axisymmetric shell has a round silhouette face-on: a k-fold outline (k >= 3, >= 1 % of R)
-            # is itself the corners' signature (solver shells: k = W on all deep states) when the rim cues
-            # failed; k could still be a multiple or divisor of W, hence sd 1 and confidence 0.5.
-            folds, folds_sd, conf, state, angles = fit.modulation_order, 1.0, 0.5, "polygonal", ()
-            note += f"; W from the outline's {fit.modulation_order}-fold shape (rim cues: {fc.state})"
-        out.append(CapsuleMeasurement(
-            **base, error=note, rim_x_px=rim.x_px, rim_y_px=rim.y_px, rim_radius_px=r_rim,
-            rim_radius_sd_px=r_rim_sd, rim_angle_rad=th, dv_over_v=dv, dv_over_v_sd=dv_sd,
-            folds=folds, folds_sd=folds_sd, folds_confidence=conf, state=state, fold_angles_rad=angles,
-            rim_modulation=modulation, rim_clipped_fraction=rim.clipped_fraction))
+        out.append(_with_rim(img, fit, rim, base, r_sd, deformed_note))
     return out
+
+
+def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical") -> CapsuleMeasurement:
+    """No rim inside the searched band: a W-fold crease pattern across the disc (folds.count_creases) makes
+    it a deep polygonal depression with its rim in the band [search limit, R] (rim radius and dV/V
+    censored to that range); otherwise ``state`` (spherical, dV/V 0, or unknown) with the note."""
+    cc = count_creases(img, fit.x, fit.y, fit.r) if np.isfinite(rim.search_limit_px) else None
+    if cc is None:
+        if state == "spherical":
+            return CapsuleMeasurement(**base, state="spherical", rim_angle_rad=0.0, dv_over_v=0.0, folds=0,
+                                      folds_sd=NAN, error=note)
+        return CapsuleMeasurement(**base, state=state, error=note, rim_clipped_fraction=rim.clipped_fraction)
+    lo = min(rim.search_limit_px, fit.r)
+    r_rim, r_rim_sd = 0.5 * (lo + fit.r), 0.5 * (fit.r - lo)
+    th, dv, dv_sd = dv_over_v_cap(r_rim, fit.r, r_rim_sd, r_sd)
+    why = (f"no rim inside {lo / fit.r:.2f} R, but {cc.folds} radial fold creases across the disc: a deep "
+           f"depression with its rim between {lo / fit.r:.2f} R and the outline; W from the creases, rim radius "
+           "and dV/V censored to that range")
+    cx, cy = fit.x, fit.y
+    tips = tuple((cx + r_rim * math.cos(a), cy - r_rim * math.sin(a)) for a in cc.angles_rad)
+    return CapsuleMeasurement(**base, state="polygonal", error=why, rim_x_px=cx, rim_y_px=cy, rim_radius_px=r_rim,
+                              rim_radius_sd_px=r_rim_sd, rim_angle_rad=th, dv_over_v=dv,
+                              dv_over_v_sd=dv_sd if math.isfinite(dv_sd) else 0.5, folds=cc.folds,
+                              folds_sd=cc.folds_sd, folds_confidence=cc.confidence, fold_angles_rad=cc.angles_rad,
+                              rim_clipped_fraction=rim.clipped_fraction, fold_tips_px=tips)
+
+
+def _censored_radius(fit, rim, deformed_note):
+    """Rim radius, its sd and a note: the measured mean radius, or a censored range (module docs)."""
+    r_rim, r_rim_sd, note = rim.radius_px, rim.radius_sd_px, ""
+    if rim.clipped_fraction > CLIPPED_MIN:
+        # Censored rim: on a fraction f of azimuths it sits at the search limit and may really lie
+        # anywhere out to the outline, so the mean radius lies in [r0, r0 + f (R - r_limit)]. Report
+        # the middle of that range with its half-width added to the sd (never the clipped value alone).
+        f = rim.clipped_fraction
+        half = 0.5 * f * max(fit.r - rim.search_limit_px, 0.0)
+        r_rim, r_rim_sd = rim.radius_px + half, math.hypot(rim.radius_sd_px, half)
+        note = (f"rim at the outer search limit ({rim.search_limit_px / fit.r:.2f} R) on {100 * f:.0f} % of "
+                "azimuths: rim radius and dV/V censored, their sd spans the possible range")
+    if deformed_note:
+        # The rim lies somewhere between the feature found and the outline: report the middle of
+        # [r0, R] with the half-width in the sd (this range contains the clipped one above).
+        half = 0.5 * max(fit.r - rim.radius_px, 0.0)
+        r_rim, r_rim_sd = rim.radius_px + half, math.hypot(rim.radius_sd_px, half)
+        note = f"{deformed_note}: rim radius and dV/V censored, their sd spans [rim found, R]"
+    return r_rim, r_rim_sd, note
+
+
+def dv_over_v_angle(theta, theta_sd):
+    """Inverted-cap dV/V = (1 - cos theta)^2 (2 + cos theta) / 2 and its sd, d(dV/V)/d theta = 1.5 sin^3 theta."""
+    c = math.cos(theta)
+    return (1 - c) ** 2 * (2 + c) / 2, 1.5 * math.sin(theta) ** 3 * theta_sd
+
+
+def _curve_points(curve, cx, cy, phi):
+    r = curve(phi)
+    return tuple(zip((cx + r * np.cos(phi)).tolist(), (cy - r * np.sin(phi)).tolist()))
+
+
+def _with_rim(img, fit, rim, base, r_sd, deformed_note) -> CapsuleMeasurement:
+    """The measurement of a capsule whose rim was found: radius, dV/V, tilt, W (docs/image.md)."""
+    r_rim, r_rim_sd, note = _censored_radius(fit, rim, deformed_note)
+    th, dv, dv_sd = dv_over_v_cap(r_rim, fit.r, r_rim_sd, r_sd)
+    rim_x, rim_y = rim.x_px, rim.y_px
+    tilt = estimate_tilt(rim, fit.x, fit.y, fit.r, r_sd, math.hypot(fit.x_sd, fit.y_sd))
+    fold_rim, ellipse = rim, None
+    if tilt is not None and tilt.used and not deformed_note:
+        frame = rim_in_frame(rim, tilt, fit.x, fit.y)
+        corr = max(1.0, 2.0 * max(1.0, fit.r / 256.0) / (2 * np.pi * tilt.ellipse.a / len(rim.phi)))
+        order = fourier_order(frame)
+        curve = fit_fourier(rim.phi, frame, order, corr_len=corr) if order >= 2 else None
+        if curve is not None:
+            e = ellipse = tilt.ellipse
+            fold_rim = replace(rim, r_px=frame, curve=curve)
+            rim_x, rim_y = e.cx, e.cy
+            dr = max(1.0, fit.r / 256.0)
+            r_rim, r_rim_sd = e.a, math.hypot(e.a_sd, 0.5 * dr)
+            th, th_sd = tilt.theta, tilt.theta_sd
+            dv, dv_sd = dv_over_v_angle(th, th_sd)
+            note = (f"dimple tilted {math.degrees(tilt.tilt_rad):.0f} deg: rim radius, dV/V and W read on the "
+                    "rim's ellipse")
+    if tilt is not None and tilt.note:
+        note = "; ".join(x for x in (note, tilt.note) if x)
+    fc = count_folds(img, fit.x, fit.y, fold_rim, ellipse=ellipse)
+    c = fold_rim.curve
+    k = np.arange(len(c.coef_cos))
+    modulation = float(np.sqrt(np.sum(c.coef_cos[k >= 2] ** 2 + c.coef_sin[k >= 2] ** 2) / 2) / float(c.coef_cos[0]))
+    if fc.state == "polygonal":
+        # The inverted-cap volume is a model: a polygonal rim adds a model error of the size of its
+        # modulation (same derivative as the rim-radius error).
+        _, _, dv_mod = dv_over_v_cap(r_rim, fit.r, modulation * r_rim, 0.0)
+        dv_sd = math.hypot(dv_sd, dv_mod)
+    folds, folds_sd, conf, state, angles = (fc.folds if fc.state == "polygonal" else 0, fc.folds_sd,
+                                            fc.confidence, fc.state, fc.angles_rad)
+    tips = _tips(fold_rim, ellipse, fit, angles)
+    if ellipse is not None:
+        angles = tuple(float(math.atan2(-(y - rim_y), x - rim_x) % (2 * math.pi)) for x, y in tips)
+    if deformed_note and fc.state != "polygonal" and fit.modulation_order >= 3:
+        # An axisymmetric shell has a round silhouette face-on: a k-fold outline (k >= 3, >= 1 % of R)
+        # is itself the corners' signature (solver shells: k = W on all deep states) when the rim cues
+        # failed; k could still be a multiple or divisor of W, hence sd 1 and confidence 0.5.
+        folds, folds_sd, conf, state, angles, tips = fit.modulation_order, 1.0, 0.5, "polygonal", (), ()
+        note += f"; W from the outline's {fit.modulation_order}-fold shape (rim cues: {fc.state})"
+    tcols = {} if tilt is None else dict(tilt_rad=tilt.tilt_rad, tilt_sd_rad=tilt.tilt_sd_rad,
+                                         tilt_azimuth_rad=tilt.azimuth_rad, rim_axis_ratio=tilt.axis_ratio,
+                                         tilt_used=ellipse is not None)
+    return CapsuleMeasurement(
+        **base, error=note, rim_x_px=rim_x, rim_y_px=rim_y, rim_radius_px=r_rim,
+        rim_radius_sd_px=r_rim_sd, rim_angle_rad=th, dv_over_v=dv, dv_over_v_sd=dv_sd,
+        folds=folds, folds_sd=folds_sd, folds_confidence=conf, state=state, fold_angles_rad=angles,
+        rim_modulation=modulation, rim_clipped_fraction=rim.clipped_fraction, **tcols,
+        rim_curve_px=_curve_points(rim.curve, fit.x, fit.y, np.linspace(0, 2 * np.pi, 361)),
+        fold_tips_px=tips)
+
+
+def _tips(fold_rim, ellipse, fit, angles):
+    """Fold tips as image points: on the rim curve at each corner angle (frame angles through the ellipse)."""
+    if not angles:
+        return ()
+    a = np.asarray(angles, float)
+    r = fold_rim.curve(a)
+    if ellipse is None:
+        return tuple(zip((fit.x + r * np.cos(a)).tolist(), (fit.y - r * np.sin(a)).tolist()))
+    x, y = ellipse.from_frame(a, r / ellipse.a)
+    return tuple(zip(x.tolist(), y.tolist()))
 
 
 def _pg(page):

@@ -37,7 +37,7 @@ TEXT_RGB = (255, 255, 255)
 BOX_RGBA = (0, 0, 0, 170)
 
 #: The colour key (short: it sits on the image; the report's caption says more).
-LEGEND = (("outline", OUTLINE_RGB), ("rim", RIM_RGB), ("fold tips", FOLDS_RGB))
+LEGEND = (("outline", OUTLINE_RGB), ("rim (as found)", RIM_RGB), ("fold tips, numbered", FOLDS_RGB))
 
 
 def _finite(v) -> bool:
@@ -116,14 +116,26 @@ def _draw_shapes(vis, m, lw) -> None:
     c = (int(round(m.capsule_x_px * f)), int(round(m.capsule_y_px * f)))
     cv2.circle(vis, c, int(round(m.capsule_radius_px * f)), _bgr(OUTLINE_RGB), lw, cv2.LINE_AA, sh)
     cv2.drawMarker(vis, (int(m.capsule_x_px), int(m.capsule_y_px)), _bgr(OUTLINE_RGB), cv2.MARKER_CROSS, 6 * lw, lw)
-    if np.isfinite(m.rim_radius_px):
+    curve = getattr(m, "rim_curve_px", ())
+    if len(curve) > 2:
+        # The rim as found (its Fourier curve), not a circle of its mean radius.
+        pts = np.round(np.asarray(curve, float) * f).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(vis, [pts], True, _bgr(RIM_RGB), lw, cv2.LINE_AA, sh)
+    elif np.isfinite(m.rim_radius_px):
         cv2.circle(vis, (int(round(m.rim_x_px * f)), int(round(m.rim_y_px * f))), int(round(m.rim_radius_px * f)),
                    _bgr(RIM_RGB), lw, cv2.LINE_AA, sh)
-    for a in m.fold_angles_rad:
-        r = _fold_radius(m)
-        p = (m.rim_x_px + r * np.cos(a), m.rim_y_px - r * np.sin(a))
-        q = (m.rim_x_px + 0.55 * r * np.cos(a), m.rim_y_px - 0.55 * r * np.sin(a))
+    for p, q in _fold_ticks(m):
         cv2.line(vis, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), _bgr(FOLDS_RGB), lw, cv2.LINE_AA)
+
+
+def _fold_ticks(m):
+    """Per fold tip: (tip, inner end) of its tick, pointing to the rim centre; the tips as measured where
+    the measurement carries them (fold_tips_px), else on a circle of the rim radius."""
+    tips = getattr(m, "fold_tips_px", ())
+    if not tips:
+        r = _fold_radius(m)
+        tips = [(m.rim_x_px + r * np.cos(a), m.rim_y_px - r * np.sin(a)) for a in m.fold_angles_rad]
+    return [((x, y), (m.rim_x_px + 0.55 * (x - m.rim_x_px), m.rim_y_px + 0.55 * (y - m.rim_y_px))) for x, y in tips]
 
 
 def _fold_radius(m) -> float:
@@ -150,9 +162,8 @@ def _block_size(draw, lines, font, pad) -> tuple[int, int]:
 def _fold_numbers(draw, m, font, height) -> None:
     """Fold numbers just outside the tips, outlined in black (drawn last: never hidden by a box)."""
     stroke = max(1, height // 7)
-    r = _fold_radius(m)
-    for i, a in enumerate(m.fold_angles_rad):
-        t = (m.rim_x_px + 1.14 * r * np.cos(a), m.rim_y_px - 1.14 * r * np.sin(a))
+    for i, (p, _) in enumerate(_fold_ticks(m)):
+        t = (m.rim_x_px + 1.14 * (p[0] - m.rim_x_px), m.rim_y_px + 1.14 * (p[1] - m.rim_y_px))
         draw.text(t, str(i + 1), font=font, fill=FOLDS_RGB + (255,), anchor="mm", stroke_width=stroke, stroke_fill=(0, 0, 0, 255))
 
 

@@ -52,6 +52,19 @@ class RimFit:
     # larger, up to the outline): the mean radius is then censored from below.
     clipped_fraction: float = 0.0
     search_limit_px: float = float("nan")
+    # Per azimuth: the rim point sits at the outer search limit (a bound, not a position); None if unknown.
+    at_limit: np.ndarray | None = None
+
+
+def fourier_order(r: np.ndarray) -> int:
+    """Order of the rim's Fourier series for samples r on a uniform azimuth grid (NaN: no point).
+
+    An order-K series is determined only where no gap in the points exceeds ~pi / K: the order drops
+    with the largest gap (a rim seen on part of its turn resolves fewer harmonics, i.e. folds)."""
+    n = len(r)
+    have = np.nonzero(np.isfinite(r))[0]
+    gap = (np.max(np.diff(np.concatenate([have, [have[0] + n]]))) if have.size else n) * 2 * np.pi / n
+    return int(min(FOURIER_ORDER, 0.8 * np.pi / gap))
 
 
 def polar_map(img, cx, cy, r_lo, r_hi, n_r, n_phi=N_PHI, blur=0.0):
@@ -433,11 +446,7 @@ def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.
     rr = np.where(b > 2.0, rr, np.nan)
     # Neighbouring azimuths share the anti-alias and along-rim smoothing.
     corr = max(1.0, 2.0 * dr / (2 * np.pi * np.nanmean(rr) / len(phi)))
-    # An order-K series is determined only where no gap in the rim points exceeds ~pi / K: the order
-    # drops with the largest gap (a rim seen on part of its turn resolves fewer harmonics, i.e. folds).
-    have = np.nonzero(np.isfinite(rr))[0]
-    gap = (np.max(np.diff(np.concatenate([have, [have[0] + len(phi)]]))) if have.size else len(phi)) * 2 * np.pi / len(phi)
-    order = int(min(FOURIER_ORDER, 0.8 * np.pi / gap))
+    order = fourier_order(rr)
     curve = fit_fourier(phi, rr, order, corr_len=corr) if order >= 2 else None
     if curve is None:
         return RimFit(False, "no rim: too few rim points", score, null, coverage, phi, rr, None, search_limit_px=r_hi)
@@ -448,4 +457,4 @@ def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.
     y = cy - float(curve.coef_sin[1])
     rr = np.where(curve.inliers, rr, np.nan)
     return RimFit(True, "", score, null, coverage, phi, rr, curve, x, y, r0, r0_sd, clipped_fraction=at_outer,
-                  search_limit_px=r_hi)
+                  search_limit_px=r_hi, at_limit=outer)
