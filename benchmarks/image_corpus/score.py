@@ -20,7 +20,6 @@ import resource
 import shlex
 import subprocess
 import sys
-import tempfile
 import time
 from collections import defaultdict
 
@@ -176,6 +175,8 @@ def observe_agreement(cli, mesh_dir, work):
     rows = []
     for path in sorted(glob.glob(os.path.join(mesh_dir, "*.npz"))):
         d = np.load(path)
+        if str(d["truth_state"]) == "uncounted":
+            continue
         ply = os.path.join(work, os.path.basename(path)[:-4] + ".ply")
         trimesh.Trimesh(d["vertices"], d["faces"], process=False).export(ply)
         out = os.path.join(work, os.path.basename(path)[:-4] + ".csv")
@@ -228,7 +229,8 @@ def main():
           table(judged, lambda r: "solver mesh" if r["source"] != "procedural" else "procedural", "Per source"),
           table(judged, keys, "Per mode / tilt / depth / W")]
     if args.meshes:
-        work = tempfile.mkdtemp(prefix="observe_", dir=out)
+        work = os.path.join(out, "observe")
+        os.makedirs(work, exist_ok=True)
         text, _ = observe_agreement(cli, args.meshes, work)
         md.append(text)
     text = "\n".join(md)
