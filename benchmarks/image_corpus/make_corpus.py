@@ -63,6 +63,18 @@ PARTS = {
 }
 
 
+def usable_meshes(mesh_dir=MESH_DIR):
+    """Packed meshes with a count (not `uncounted`) that the eye check did not overrule
+    (meshes/eye_check.csv, verdict `disagree`)."""
+    rejected = set()
+    sheet = os.path.join(mesh_dir, "eye_check.csv")
+    if os.path.exists(sheet):
+        with open(sheet) as fh:
+            rejected = {r["mesh"] for r in csv.DictReader(fh) if r["verdict"] == "disagree"}
+    return [m for m in sorted(glob.glob(os.path.join(mesh_dir, "*.npz")))
+            if str(np.load(m)["truth_state"]) != "uncounted" and os.path.basename(m) not in rejected]
+
+
 def draw_tilt(spec, rng):
     p = np.array([b[0] for b in spec.tilt_bins])
     lo, hi = spec.tilt_bins[rng.choice(len(p), p=p / p.sum())][1:]
@@ -224,8 +236,7 @@ def main():
         check_heldout_target(args.out)
     for sub in ("images", "truth"):
         os.makedirs(os.path.join(args.out, sub), exist_ok=True)
-    meshes = [m for m in sorted(glob.glob(os.path.join(MESH_DIR, "*.npz")))
-              if str(np.load(m)["truth_state"]) != "uncounted"]
+    meshes = usable_meshes()
     with open(os.path.join(args.out, "part.json"), "w") as fh:
         json.dump({"part": spec.name, "images": spec.images, "base_seed": spec.base_seed,
                    "meshes": [os.path.basename(m) for m in meshes], "versions": versions()}, fh, indent=1)

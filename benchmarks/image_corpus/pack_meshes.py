@@ -26,6 +26,7 @@ import truth as T  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 UNCOUNTED_DV = 0.05  # a volume deficit this large with no crest found: the count failed (not used)
+LOPSIDED = 0.33  # a crest radius varying by more than +-33 %: a dimple not seen along its axis (not used)
 
 
 def icosphere(n_vertices):
@@ -66,7 +67,8 @@ def pack_files(paths, fvk, nu, out_dir, rest_vertices=None, tag=""):
             v = T.rim_plane_axis(v, f).astype(np.float32)
         name = f"fvk{fvk:g}_nu{nu:g}{tag}_v{len(v)}_dv{dv:.3f}.npz"
         c = T.count_folds(v, f, subdivide=T.SUBDIVIDE)
-        state = "uncounted" if c.state == "spherical" and dv > UNCOUNTED_DV else c.state
+        failed = (c.state == "spherical" and dv > UNCOUNTED_DV) or c.modulation > LOPSIDED
+        state = "uncounted" if failed else c.state
         np.savez_compressed(os.path.join(out_dir, name), vertices=v, faces=f, dv_over_v=dv,
                             radius=radius, fvk=fvk, nu=nu, source=os.path.basename(path),
                             truth_state=state, truth_folds=c.folds, truth_folds_curvature=c.folds_curvature,

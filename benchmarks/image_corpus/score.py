@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import glob
 import os
 import resource
 import shlex
@@ -172,11 +171,11 @@ def observe_agreement(cli, mesh_dir, work):
     examiner's count; returns markdown lines and the rows."""
     import trimesh
 
+    from make_corpus import usable_meshes
+
     rows = []
-    for path in sorted(glob.glob(os.path.join(mesh_dir, "*.npz"))):
+    for path in usable_meshes(mesh_dir):
         d = np.load(path)
-        if str(d["truth_state"]) == "uncounted":
-            continue
         ply = os.path.join(work, os.path.basename(path)[:-4] + ".ply")
         trimesh.Trimesh(d["vertices"], d["faces"], process=False).export(ply)
         out = os.path.join(work, os.path.basename(path)[:-4] + ".csv")
