@@ -6,7 +6,7 @@ on each azimuth the crest is the highest point of the profile (the inverted cap 
 bottom to the crest, the sphere falls beyond it), refined by a parabola. S-cone tips are the corners of
 that curve: local maxima of the crest radius rho_c(phi) (radial-excursion maxima; the corners of a
 polygonal rim are its farthest points), counted on the circularly smoothed curve with a prominence of at
-least PROMINENCE of the mean crest radius, seen from the curve's own centroid. A second count, maxima of the projected curve's curvature,
+least PROMINENCE of the mean crest radius. A second count, maxima of the projected curve's curvature,
 is kept as a cross-check (they disagree where corners are rounded or sides bulge).
 """
 
@@ -95,20 +95,6 @@ def count_tips(phi, rho_c, smooth_rad):
     return r, tips, int(((kpk >= n) & (kpk < 2 * n)).sum())
 
 
-def recentred(phi, rho):
-    """The closed curve rho(phi) seen from its own area centroid, resampled on phi: a dimple centred off
-    the axis (lopsided deep states) makes radial excursions lean to one side and hide corners there."""
-    x, y = rho * np.cos(phi), rho * np.sin(phi)
-    cross = x * np.roll(y, -1) - np.roll(x, -1) * y
-    area = cross.sum() / 2
-    cx = ((x + np.roll(x, -1)) * cross).sum() / (6 * area)
-    cy = ((y + np.roll(y, -1)) * cross).sum() / (6 * area)
-    p2 = np.arctan2(y - cy, x - cx) % (2 * np.pi)
-    r2 = np.hypot(x - cx, y - cy)
-    order = np.argsort(p2)
-    return np.interp(phi, p2[order], r2[order], period=2 * np.pi)
-
-
 def _curvature(phi, r):
     d = phi[1] - phi[0]
     r1 = (np.roll(r, -1) - np.roll(r, 1)) / (2 * d)
@@ -161,7 +147,7 @@ def count_folds(vertices, faces, subdivide=0) -> RimCount:
     if np.isnan(rho_c).mean() > 0.1:
         return RimCount("spherical", 0, 0, 0.0, 0.0, depth, phi, rho_c, empty)
     good = np.isfinite(rho_c)
-    rho_c = recentred(phi, np.interp(phi, phi[good], rho_c[good], period=2 * np.pi))
+    rho_c = np.interp(phi, phi[good], rho_c[good], period=2 * np.pi)
     smooth = max(np.radians(SMOOTH_MIN_DEG), SMOOTH_EDGES * edge / float(np.mean(rho_c)))
     r, tips, w_curv = count_tips(phi, rho_c, smooth)
     mean = float(np.mean(r))
