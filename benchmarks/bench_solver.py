@@ -25,6 +25,7 @@ import json
 import os
 import platform
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -39,7 +40,7 @@ def child(args):
 
     # Compile the numba kernels outside the timed region (cached on disk afterwards).
     simulate(1000, 0.3, vertices=42, dv_max=0.002, bending=args.bending)
-    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_solver_"))
+    out = Path(args.out)
     resume = bool(args.resume and (out / "checkpoint.npz").exists())
     t0 = time.perf_counter()
     res = simulate(args.fvk, args.poisson, vertices=args.vertices, dv_max=args.dv_max, seed=args.seed,
@@ -62,14 +63,12 @@ def child(args):
         slowest=[f"dV/V {tr.dv_over_v[i]:.4f}: {per[i]:.1f} s, {int(tr.newton_iterations[i])} its" for i in top])))
 
 
-def run_one(python, args, out=None):
-    """One child run with the given interpreter (cwd outside the repository: its root would shadow
-    the installed package); returns its JSON record."""
+def run_one(python, args, out):
+    """One child run with the given interpreter, writing to ``out`` (cwd outside the repository:
+    its root would shadow the installed package); returns its JSON record."""
     cmd = [python, os.path.abspath(__file__), "--child", "--vertices", str(args.vertices), "--fvk", str(args.fvk),
            "--poisson", str(args.poisson), "--dv-max", str(args.dv_max), "--seed", str(args.seed),
-           "--bending", args.bending]
-    if out:
-        cmd += ["--out", str(out)] + (["--resume"] if args.resume else [])
+           "--bending", args.bending, "--out", str(out)] + (["--resume"] if args.resume else [])
     proc = subprocess.run(cmd, cwd=tempfile.gettempdir(), capture_output=True, text=True)
     if proc.returncode != 0:
         sys.exit(f"bench_solver: the run with {python} failed:\n{proc.stderr[-3000:]}")
@@ -134,10 +133,13 @@ def main():
     labels = [args.only] if args.only else list(pythons)
     print(f"machine: {platform.machine()} cores={os.cpu_count()}, load {os.getloadavg()[0]:.1f}; "
           f"{args.vertices} vertices, fvk {args.fvk:g}, nu {args.poisson:g}, dV/V to {args.dv_max}", flush=True)
-    runs = []
+    runs, scratch = [], []
     for k in range(1 if args.only else args.rounds):
         for label in (labels if k % 2 == 0 else labels[::-1]):
-            r = run_one(pythons[label], args, args.out if args.only else None)
+            out = args.out if args.only and args.out else tempfile.mkdtemp(prefix="bench_solver_")
+            if out != args.out:
+                scratch.append(out)
+            r = run_one(pythons[label], args, out)
             r.update(label=label, round=k + 1, load_after=os.getloadavg()[0])
             print(f"  {label} round {k + 1}: {r['wall_s']:.1f} s, load {r['load_after']:.1f}; {json.dumps(r)}", flush=True)
             runs.append(r)
@@ -147,6 +149,8 @@ def main():
         old = next(r for r in runs if r["label"] == "old")
         print("agreement new vs old:", json.dumps(agreement(new, old)))
     print(json.dumps(runs))
+    for d in scratch:
+        shutil.rmtree(d, ignore_errors=True)
 
 
 if __name__ == "__main__":
