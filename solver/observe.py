@@ -13,7 +13,7 @@ Pure functions of the current positions and the mesh. Method (docs/observe.md):
 - W is the number of s-cones, the corners of the rim where the folds meet it (sec. 4.1), counted
   by solver/rim_corners.py (the definition the image module shares) on the depression's outline
   seen along the axis: the level sets of the mean curvature between the concave inverted cap and
-  the convex rim (the concave region's tips are the s-cones), stereographic radius per azimuth.
+  the convex rim (the concave region's tips are the s-cones), radius rho / ((R + z) / 2R)^(1/2) per azimuth.
   ``polygonal`` when P(>= 3 corners) >= 1/2 (a polygon; two corners are an oval, one a lopsided
   rim), with folds_sd and p_polygonal from the corners' prominences against the outline's noise.
   The paper's second criterion, convex zones of the rim seen face-on, is recorded as
@@ -47,6 +47,11 @@ OUTLINE_LEVELS = (0.1, 0.2, 0.35, 0.5)
 #: spurious prominences are 3.3-6.6 h^2 / (R rho); with rim_corners.NOISE_FACTOR = 3 the threshold is
 #: 6 h^2 / (R rho) (1.5, as tried, reads some of these caps W = 3).
 EDGE_NOISE = 2.0
+#: The outline's radius r = rho / ((R + z) / 2R)^k: k = 0 is the face-on view (the eye's), k = 1 the
+#: stereographic map from the antipode (no foreshortening of a rim near the equator). Measured on the
+#: fvk 6.06e4, 2,562-vertex states at dV/V 0.6 (docs/observe.md): k = 1 reads a clear hexagon W = 3,
+#: k = 0 a clear square W = 6; k = 1/2 reads both right, and the run's states at 0.15-0.43 W 6.
+PROJECTION_EXPONENT = 0.5
 
 
 @dataclass(frozen=True)
@@ -222,7 +227,8 @@ def _component_containing(region: np.ndarray, seed: np.ndarray, edges: np.ndarra
 
 
 def _outline_at(x, edges, c, frame, field, level, seeds, R, nb):
-    """Outermost stereographic radius per azimuth bin (NaN where empty) of the level set field = level
+    """Radius r (PROJECTION_EXPONENT) of the point farthest from the axis per azimuth bin (NaN where
+    empty) of the level set field = level
     between the component of {field < level} holding the depressed vertices and the component of
     {field >= level} holding the undeformed ones (``seeds``: the two masks; linear interpolation along
     the edges joining them), with the mean length and face-on radius of those edges. Choosing the
@@ -240,7 +246,7 @@ def _outline_at(x, edges, c, frame, field, level, seeds, R, nb):
     p = x[ia] + t[:, None] * (x[ib] - x[ia]) - c
     phi = np.arctan2(p @ e2, p @ e1)
     rho = np.hypot(p @ e1, p @ e2)
-    r = rho / np.maximum(R + p @ axis, 1e-6 * R)
+    r = rho / np.maximum((R + p @ axis) / (2 * R), 1e-6) ** PROJECTION_EXPONENT
     bins = ((phi + np.pi) / (2 * np.pi) * nb).astype(int) % nb
     # Per bin the point farthest from the axis: a deep state's inverted walls hang inside the rim
     # (smaller rho) but below it, where r = rho / (R + z) would put them outside.
@@ -258,11 +264,11 @@ def _depression_outline(x, edges, c, frame, field, levels, seeds, R):
     The outline is the level set of a vertex field (the mean curvature: the inverted cap is concave,
     its rim convex, and the concave region's tips are the s-cones) at ``levels``, around the
     component below the level that holds the seed (the depressed vertices); per azimuth bin its
-    outermost point. r is the stereographic radius rho / (R + z) from the undeformed pole's antipode
-    (conformal: a polygon's corners keep their angles; a point inside the sphere, on a chord between
-    two s-cones, maps inward, so a rim of straight sides shows its corners at any depth, the equator
-    included). Each level's outline is normalised by its mean radius and the levels averaged
-    (interpolation errors average out, the corners do not). Noise floor: a level set interpolated
+    outermost point. r = rho / ((R + z) / 2R)^PROJECTION_EXPONENT: between the face-on radius and the
+    stereographic one from the undeformed pole's antipode (conformal; a chord between two s-cones
+    maps inward, so straight rim sides keep their corners up to the equator). Each level's outline
+    is normalised by its mean radius and the levels averaged (interpolation errors average out, the
+    corners do not). Noise floor: a level set interpolated
     linearly along edges of length h on a surface of curvature ~1/R is misplaced by ~h^2 / R
     (EDGE_NOISE h^2 / R, relative to the face-on radius)."""
     nb = int(np.clip(np.count_nonzero(np.diff(seeds[0][edges], axis=1)) // 2, 16, 192))

@@ -94,8 +94,8 @@ def test_spherical_branch_ends_at_the_first_buckled_state():
     assert not on_spherical_branch([])
 
 
-@pytest.mark.parametrize("theta0,W,amp", [(t, W, a) for t in (1.35, 1.45, 1.52) for W, a in ((0, 0.0), (5, 0.04), (8, 0.03))
-                                           if not (t == 1.52 and W == 0)])
+@pytest.mark.parametrize("theta0,W,amp", [(t, W, a) for t in (1.35, 1.45, 1.52)
+                                           for W, a in ((0, 0.0), (5, 0.04), (8, 0.03)) if not (t == 1.52 and W == 0)])
 def test_deep_depression_with_rest_positions(geom, theta0, W, amp):
     """Opening angles 1.35-1.52 rad (a mirrored cap reaches dV/V 0.8 at ~1.40): the material
     criterion (inward motion along the rest normal) keeps the depression, the meridian-plane rim
