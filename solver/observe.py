@@ -7,8 +7,8 @@ Pure functions of the current positions and the mesh. Method (docs/observe.md):
   than delta; without: r < R_fit - delta), split into connected components
   (several significant components: state ``multi``, reported, not hidden);
 - the dimple axis points from the sphere centre away from the centroid of the undeformed part;
-- the rim is the fold ridge around the depression: per azimuth, the mean position of the band
-  faces where the squared mean curvature peaks; its face-on radius is r_rim, its mean polar angle
+- the rim is the fold ridge around the depression: per azimuth, the band faces' mean position
+  weighted by the squared mean curvature; its face-on radius is r_rim, its mean polar angle
   from the axis theta_rim;
 - W is the number of s-cones, the corners of the rim where the folds meet it (sec. 4.1), counted
   by solver/rim_corners.py (the definition the image module shares) on the depression's outline
@@ -34,9 +34,6 @@ from .energy.volume import volume as enclosed_volume
 from .mesh import axis_frame, connectivity, folded_edge_count, hinge_angles
 from .rim_corners import RimCorners, count_rim_corners
 
-#: A band face is on the rim's ridge when its squared mean curvature is at least this fraction of
-#: the largest in its azimuth bin.
-RIDGE_FRACTION = 0.5
 #: Levels (times 1/R) of the vertex mean curvature whose level sets outline the depression: between
 #: the inverted cap (-2/R, in the convention where the sphere has +2/R) and its boundary with the rim.
 CURVATURE_LEVELS = (-1.0, -0.5, 0.0)
@@ -292,10 +289,9 @@ def _rim_curve(x, faces, edges, c, frame, dimple, face_curvature):
     """The rim ridge as (phi, rho, z) per azimuth bin about the axis, or None.
 
     Band: the vertices within a few rings of the depressed region's boundary. Per azimuth bin the
-    ridge is where the squared (positive) mean curvature peaks: the weighted mean position of the
-    band's faces whose weight is at least RIDGE_FRACTION of the bin's largest (a centroid over the
-    whole band is pulled inward at the s-cones by the folds' own curvature, which flattens the
-    corners the fold count rests on). Without curvature, the band's mean position."""
+    ridge is the band faces' mean position weighted by the squared (positive) mean curvature
+    (without curvature, the band's mean position). It gives r_rim and theta_rim; the fold count
+    uses the depression's outline instead (:func:`_depression_outline`)."""
     axis, e1, e2 = frame
     n = len(x)
     boundary = np.zeros(n, bool)
@@ -324,10 +320,6 @@ def _rim_curve(x, faces, edges, c, frame, dimple, face_curvature):
         # delta 0.44 R, 14 of 1,462 band faces convex). Widen the band ring by ring (at most 6)
         # until it reaches the rim's ridge; until solver 0.6.1 such a state read `spherical`.
         grow_ring()
-    wmax = np.zeros(nb)
-    np.maximum.at(wmax, bins, w)
-    w = np.where(w >= RIDGE_FRACTION * wmax[bins], w, 0.0)
-    wsum = np.bincount(bins, weights=w, minlength=nb)
     ok = wsum > 0
     if ok.sum() < 8:
         return None
