@@ -67,7 +67,8 @@ def test_no_polygon(shape):
     rng = np.random.default_rng(2)
     phi = np.sort(rng.uniform(-np.pi, np.pi, 200))
     r = {"circle": np.ones_like(phi), "oval": 1 + 0.15 * np.cos(2 * phi),
-         "ellipse": 1 / np.hypot(np.cos(phi), np.sin(phi) / 0.75), "one bump": 1 + 0.1 * np.exp(-(phi / 0.3) ** 2)}[shape]
+         "ellipse": 1 / np.hypot(np.cos(phi), np.sin(phi) / 0.75),
+         "one bump": 1 + 0.1 * np.exp(-(phi / 0.3) ** 2)}[shape]
     rc = count_rim_corners(phi, r * (1 + 0.003 * rng.standard_normal(len(phi))))
     assert rc.folds == 0 and rc.p_polygonal < 0.5
 
