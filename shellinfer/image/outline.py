@@ -426,6 +426,11 @@ def _overlap(a, b) -> bool:
     return np.hypot(a.x - b.x, a.y - b.y) < a.r + b.r - OVERLAP_MAX * min(a.r, b.r)
 
 
+def _inside(c, shape) -> bool:
+    """Whether the candidate's disc lies wholly inside the frame (full-resolution pixels)."""
+    return c.x - c.r >= 0 and c.y - c.r >= 0 and c.x + c.r <= shape[1] and c.y + c.r <= shape[0]
+
+
 def _roundness(img, cand, others):
     """Relative residual of the refined outline (rms / r); inf when the refinement fails."""
     fit = refine_outline(img, cand, others)
@@ -448,16 +453,18 @@ def find_candidates(img: np.ndarray, *, min_radius_px: float = 8.0):
     out = list(edge)
     for rc in region:
         rivals = [c for c in out if _overlap(c, rc)]
-        if not rivals:
-            out.append(rc)
-            continue
-        if len(rivals) > 1:
-            continue
-        ec = rivals[0]
-        others = [o for o in out if o is not ec]
-        # The region cue cannot tell a halo from the capsule: a halo-corrected edge outline stands.
-        if not ec.halo and not _roundness(img, ec, others) < EDGE_ROUNDER * _roundness(img, rc, others):
-            out[out.index(ec)] = rc
+        others = [o for o in out if o not in rivals]
+        r_rc = _roundness(img, rc, others) if rivals else np.inf
+        # The region cue cannot tell a halo from the capsule: a halo-corrected edge outline stands, and
+        # so does one clearly rounder than the region cue's. Several rivals are each judged so (two
+        # spurious border-cut edge circles over one large capsule must not hide it).
+        # A halo correction that needs the image border (the capsule it would belong to lies partly
+        # outside the frame) does not outrank a region seen whole.
+        standing = [ec for ec in rivals
+                    if (ec.halo and (_inside(rc, img.shape) <= _inside(ec, img.shape)))
+                    or _roundness(img, ec, [o for o in out if o is not ec]) < EDGE_ROUNDER * r_rc]
+        if not standing:
+            out = [o for o in out if o not in rivals] + [rc]
     H, W = round(img.shape[0] * s), round(img.shape[1] * s)
     labels = np.zeros((H, W), np.int32)
     cands = []
