@@ -34,7 +34,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .fitting import CircleFit, fit_circle, outline_modulation
-from .outline_region import refine_outermost, region_candidates
+from .outline_region import ray_profiles, refine_outermost, region_candidates
 
 log = logging.getLogger(__name__)
 
@@ -475,13 +475,6 @@ def find_candidates(img: np.ndarray, *, min_radius_px: float = 8.0):
     return cands, labels, s
 
 
-def _sample(img, xs, ys):
-    import cv2
-
-    return cv2.remap(img, xs.astype(np.float32), ys.astype(np.float32), cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
-
-
 def refine_outline(img: np.ndarray, cand: Candidate, others=(), *, n_rays: int | None = None) -> CircleFit | None:
     """Sub-pixel outline: on each ray the strongest edge of the candidate's polarity near its radius, then
     a robust circle fit (twice: the second pass about the first fit's centre).
@@ -499,8 +492,6 @@ def refine_outline(img: np.ndarray, cand: Candidate, others=(), *, n_rays: int |
 
 
 def _refine_once(img, cand: Candidate, others, n_rays):
-    import cv2
-
     r0 = cand.r
     # Sampling step scales with the capsule so that big capsules cost the same (the blur below
     # keeps the profile free of aliasing).
@@ -508,15 +499,7 @@ def _refine_once(img, cand: Candidate, others, n_rays):
     n_rays = n_rays or int(np.clip(2 * np.pi * r0 / 3.0, 90, 720))
     half = max(RAY_WINDOW * r0, 4.0)
     radii = np.arange(r0 - half - 3 * step, r0 + half + 3 * step, step)
-    phi = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
-    xs = cand.x + np.cos(phi)[:, None] * radii[None, :]
-    ys = cand.y - np.sin(phi)[:, None] * radii[None, :]
-    sm = cv2.GaussianBlur(img, (0, 0), max(0.8, step))
-    prof = _sample(sm, xs, ys)
-    bad = ~np.isfinite(prof)
-    for o in others:
-        # A neighbour's disc (grown by 3 %) is not this capsule's edge.
-        bad |= (xs - o.x) ** 2 + (ys - o.y) ** 2 < (1.03 * o.r) ** 2
+    phi, prof, bad = ray_profiles(img, cand, others, radii, n_rays, step)
     g = np.gradient(np.where(bad, np.nan, prof), step, axis=1)
     if cand.polarity == 0:
         g = np.abs(g)

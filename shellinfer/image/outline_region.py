@@ -155,29 +155,35 @@ def _sample(img, xs, ys):
                      borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
 
 
+def ray_profiles(img, cand, others, radii, n_rays, step):
+    """Intensity along n_rays rays from the candidate's centre at ``radii`` (image smoothed at the
+    sampling step so that the profile is free of aliasing): (azimuths, profile, bad), bad where a ray
+    leaves the frame or crosses a neighbour's disc (grown by 3 %: not this capsule's edge)."""
+    import cv2
+
+    phi = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
+    xs = cand.x + np.cos(phi)[:, None] * radii[None, :]
+    ys = cand.y - np.sin(phi)[:, None] * radii[None, :]
+    prof = _sample(cv2.GaussianBlur(img, (0, 0), max(0.8, step)), xs, ys)
+    bad = ~np.isfinite(prof)
+    for o in others:
+        bad |= (xs - o.x) ** 2 + (ys - o.y) ** 2 < (1.03 * o.r) ** 2
+    return phi, prof, bad
+
+
 def refine_outermost(img: np.ndarray, cand, others=(), *, n_rays: int | None = None) -> CircleFit | None:
     """Sub-pixel outline about a region candidate (x, y, r): outermost strong radial-gradient extremum
     on each ray (either polarity), then a robust circle fit.
 
     ``others``: Candidates whose discs are masked out of this capsule's rays (neighbours in the field).
     """
-    import cv2
-
     r0 = cand.r
     # Sampling step scales with the capsule so that big capsules cost the same (the blur below
     # keeps the profile free of aliasing).
     step = max(0.5, r0 / 400.0)
     n_rays = n_rays or int(np.clip(2 * np.pi * r0 / 3.0, 90, 720))
     radii = np.arange(0.7 * r0, 1.3 * r0 + 4, step)
-    phi = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
-    xs = cand.x + np.cos(phi)[:, None] * radii[None, :]
-    ys = cand.y - np.sin(phi)[:, None] * radii[None, :]
-    sm = cv2.GaussianBlur(img, (0, 0), max(0.8, step))
-    prof = _sample(sm, xs, ys)
-    bad = ~np.isfinite(prof)
-    for o in others:
-        # A neighbour's disc (grown by 3 %) is not this capsule's edge.
-        bad |= (xs - o.x) ** 2 + (ys - o.y) ** 2 < (1.03 * o.r) ** 2
+    phi, prof, bad = ray_profiles(img, cand, others, radii, n_rays, step)
     g = np.abs(np.gradient(np.where(bad, np.nan, prof), step, axis=1))
     g[~np.isfinite(g)] = 0.0
     peak = g.max(axis=1, keepdims=True)
