@@ -17,6 +17,9 @@ so its further equilibria are those of the uninterrupted run to round-off of the
 dV/V and compute time so far), and a checkpoint is refused by a run whose solver version,
 material, mesh (vertex count and a hash of the rest positions and faces), bending form, linear
 solver or settings differ (``dv_max`` may grow: a finished run continued deeper, never shrink).
+A run that refines its mesh (deflate.refine_mesh) is fingerprinted by its initial mesh and its
+refinement settings; its state carries the refined rest mesh (vertices, labelled faces,
+generations), which the resume rebuilds and checks to refine the initial one.
 
 File: one ``.npz`` (positions as float64 arrays, everything else as one JSON string), written to
 a temporary name and renamed; a file that does not parse is reported, never half-read.
@@ -35,7 +38,9 @@ import numpy as np
 
 from ._version import __version__
 from ._io import atomic_write, json_default
+from .mesh import reference_from_mesh
 from .newton import Continuation, DimpleHold, Predictor
+from .refine import AdaptiveMesh
 from .records import EquilibriumRecord
 from .state import DeflationState
 
@@ -98,8 +103,12 @@ def check_fingerprint(checkpoint: DeflationCheckpoint, expected: dict):
 def _with_named_newton_defaults(settings: dict | None) -> dict | None:
     """A checkpoint's settings with the Newton settings it lacks at their defaults: those named
     after it was written (the Newton thresholds that were built-in constants, of the same value, in
-    solver 0.7.2), so that such a checkpoint still resumes."""
-    if not settings or "newton" not in settings:
+    solver 0.7.2), so that such a checkpoint still resumes; and without refinement when it
+    predates the ``refine`` setting."""
+    if not settings:
+        return settings
+    settings = dict({"refine": None}, **settings)  # written before refinement existed: none
+    if "newton" not in settings:
         return settings
     from .newton import NewtonSettings
 
@@ -108,6 +117,9 @@ def _with_named_newton_defaults(settings: dict | None) -> dict | None:
 
 
 _ARRAYS = ("x_last", "x_prev", "eigvec", "predictor_at")
+#: A refined run's rest mesh (state.mesh): rest vertices, faces in their refinement labelling
+#: (refine.AdaptiveMesh: the refinement edge opposite local vertex 0) and face generations.
+_MESH_ARRAYS = ("mesh_x0", "mesh_faces", "mesh_generation")
 
 
 def save_checkpoint(path, ckpt: DeflationCheckpoint):
@@ -117,7 +129,9 @@ def save_checkpoint(path, ckpt: DeflationCheckpoint):
     records, dvs, step, k, pending_probes, rng_state, buckle_axis, hold ([axis, targets] or
     null), mu_pd, counters, elapsed_seconds, resumes; arrays x_last, x_prev, eigvec,
     predictor_at, each only when present), plus optional keys that older files lack and older
-    readers ignore: continuation (false: dropped, state.with_positions), hold_axis, stop_reason."""
+    readers ignore: continuation (false: dropped, state.with_positions), hold_axis, stop_reason,
+    refinements, and the arrays mesh_x0, mesh_faces, mesh_generation of a refined run's rest mesh
+    (state.mesh), from which a resume rebuilds it (mesh.reference_from_mesh)."""
     st = ckpt.state
     meta = dict(format=FORMAT, format_version=FORMAT_VERSION, fingerprint=ckpt.fingerprint,
                 records=[asdict(r) for r in st.records], dvs=list(st.dvs), step=st.step, k=st.k,
@@ -127,8 +141,12 @@ def save_checkpoint(path, ckpt: DeflationCheckpoint):
                 mu_pd=st.mu_pd, counters=st.counters, elapsed_seconds=st.elapsed_seconds,
                 resumes=list(st.resumes), continuation=st.continuation is not None,
                 hold_axis=None if st.hold_axis is None else np.asarray(st.hold_axis, float).tolist(),
-                stop_reason=st.stop_reason)
+                stop_reason=st.stop_reason, refinements=list(st.refinements))
     arrays = {name: np.asarray(getattr(st, name), float) for name in _ARRAYS if getattr(st, name) is not None}
+    if st.mesh is not None:  # a refined rest mesh: its vertices, labelled faces and generations
+        g = st.mesh.geometry
+        arrays.update(mesh_x0=np.asarray(g.x0, float), mesh_faces=np.asarray(g.faces, np.int64),
+                      mesh_generation=np.asarray(st.mesh.generation, np.int64))
     text = json.dumps(meta, default=json_default).encode()
     buf = io.BytesIO()
     np.savez(buf, meta=np.frombuffer(text, dtype=np.uint8), **arrays)
@@ -142,7 +160,7 @@ def load_checkpoint(path) -> DeflationCheckpoint:
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(np.asarray(z["meta"], dtype=np.uint8).tobytes().decode())
-            arrays = {name: np.array(z[name]) for name in _ARRAYS if name in z.files}
+            arrays = {name: np.array(z[name]) for name in _ARRAYS + _MESH_ARRAYS if name in z.files}
     except Exception as exc:  # noqa: BLE001 - zip, npy and JSON layers raise many kinds; all mean "unreadable"
         raise CheckpointError(f"{path}: not a readable deflation checkpoint ({exc.__class__.__name__}: {exc})") from exc
     if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
@@ -175,4 +193,13 @@ def _state(meta: dict, arrays: dict) -> DeflationState:
         continuation=continuation if meta.get("continuation", True) else None,
         hold_axis=None if hold_axis is None else np.asarray(hold_axis, float),
         counters=dict(meta["counters"]), elapsed_seconds=float(meta["elapsed_seconds"]),
-        resumes=tuple(meta["resumes"]), stop_reason=meta.get("stop_reason"))
+        resumes=tuple(meta["resumes"]), stop_reason=meta.get("stop_reason"), mesh=_mesh(arrays),
+        refinements=tuple(meta.get("refinements", ())))
+
+
+def _mesh(arrays: dict):
+    """The refined rest mesh stored with a state (None: the run's initial mesh)."""
+    if "mesh_x0" not in arrays:
+        return None
+    return AdaptiveMesh(reference_from_mesh(arrays["mesh_x0"], arrays["mesh_faces"]),
+                        np.asarray(arrays["mesh_generation"], np.int64))

@@ -34,11 +34,14 @@ from .checkpoint import CheckpointError, DeflationCheckpoint, check_fingerprint,
 from .interrupt import StopRequest
 from .newton import Continuation, NewtonSettings, NewtonSolver, find_equilibrium, tangent_predictor
 from .mesh import folded_edge_count, hinge_angles, perturb
+from .model import model_on
+from .refine import RefineSettings, adaptive_mesh, deflation_marks, min_rest_edge, refine, refine_state
 from .protocol import buckled_start, mirror_buckled, observe, pogorelov_cap, probe_folds, release_hold
 from .state import DeflationState, restore_solver, snapshot
 
 # Re-exported: the protocol's actions lived here before protocol.py.
 __all__ = ["DeflationSettings", "DeflationState", "advance", "deflate", "initial_state", "resumed_state",
+           "refine_mesh", "model_of_state",
            "buckled_start", "mirror_buckled", "observe", "pogorelov_cap", "probe_folds", "release_hold",
            "on_spherical_branch", "transitions"]
 
@@ -116,6 +119,9 @@ class DeflationSettings:
     # a high-fvk run (about half of its hours) would be computed for nothing. Like dv_max it only
     # decides where to stop, so it is not part of a checkpoint's fingerprint.
     stop_when_folded: bool = False
+    # Local refinement between equilibria (refine.RefineSettings; refine_mesh); None: the initial
+    # mesh throughout. Not with fold probes (their coarse icosphere candidates assume an icosphere).
+    refine: RefineSettings | None = None
 
 
 def _record(model: ShellModel, k: int, dv: float, eq, event: str, wall_seconds: float) -> EquilibriumRecord:
@@ -322,9 +328,83 @@ def advance(model: ShellModel, solver: NewtonSolver, state: DeflationState, sett
     return replace(state, **changes, **snapshot(solver, cont, rng, x_last), elapsed_seconds=clock())
 
 
+def model_of_state(model: ShellModel, state: DeflationState) -> ShellModel:
+    """The model a state's positions live on: ``model`` (the run's initial one) unless the state
+    carries a refined mesh, which must then refine the initial mesh (its first vertices the
+    initial rest vertices: refine.Refinement keeps them first); CheckpointError otherwise."""
+    if state.mesh is None:
+        return model
+    g0, g = model.geometry, state.mesh.geometry
+    n0 = g0.n_vertices
+    if g.n_vertices < n0 or not np.array_equal(g.x0[:n0], g0.x0):
+        raise CheckpointError(f"the state's {g.n_vertices}-vertex mesh does not refine this run's "
+                              f"{n0}-vertex mesh")
+    if len(state.x_last) != g.n_vertices:
+        raise CheckpointError(f"the state has {len(state.x_last)} positions for a {g.n_vertices}-vertex mesh")
+    return model_on(model.material, g, model.bending_form)
+
+
+def refine_mesh(model: ShellModel, solver: NewtonSolver, state: DeflationState, settings: DeflationSettings,
+                rng: np.random.Generator, clock):
+    """Local refinement after an accepted equilibrium (settings.refine; docs/refinement.md
+    "Refinement during a deflation"): the faces marked at ``state.x_last`` (refine.deflation_marks)
+    refined, the last two equilibria mapped onto the fine mesh (refine.refine_state), the fine
+    model and a fresh NewtonSolver built, the state restored there (state.restore_solver: the
+    hold re-anchored about the same axis) and its last equilibrium re-solved at the same dV/V of
+    the fine mesh's own rest volume (V_0 of a refined sphere is larger). The re-solved
+    equilibrium is recorded as step k + 1 at the same dV/V, event "refined ...". Returns
+    (model, solver, state): the same ones when nothing is refined (no marks, on the spherical
+    branch, within ``interval_dv`` of the last refinement, or after the vertex cap or a failed
+    re-solve, both recorded in ``state.refinements``)."""
+    rs = settings.refine
+    if rs is None or on_spherical_branch(state.records) or state.stop_reason is not None:
+        return model, solver, state
+    done = state.refinements
+    if any(r.get("outcome") != "refined" for r in done):
+        return model, solver, state  # the cap was reached, or a re-solve failed: no more
+    if done and state.dv < done[-1]["dv_over_v"] + rs.interval_dv - DV_EPS:
+        return model, solver, state
+    mesh = state.mesh if state.mesh is not None else adaptive_mesh(model.geometry)
+    ob = observe(model, state.x_last)
+    masks = deflation_marks(mesh, state.x_last, rs, ob)
+    marked = np.logical_or.reduce(list(masks.values()))
+    if not marked.any():
+        return model, solver, state
+    t0 = clock()
+    step = refine(mesh, marked)
+    info = dict(step=state.k, dv_over_v=state.dv, vertices_before=mesh.n_vertices, vertices=step.fine.n_vertices,
+                faces=len(step.fine.geometry.faces), marked={k: int(v.sum()) for k, v in masks.items()},
+                max_generation=int(step.fine.generation.max()))
+    if step.fine.n_vertices > rs.max_vertices:
+        log.info("refinement at dV/V %.4f not made: %d vertices > max_vertices %d", state.dv,
+                 step.fine.n_vertices, rs.max_vertices)
+        return model, solver, replace(state, refinements=done + (dict(info, outcome="vertex cap"),))
+    fine = model_on(model.material, step.fine.geometry, model.bending_form)
+    fine_solver = NewtonSolver(fine, settings.newton, stop_check=solver.stop_check)
+    v_t = fine.volume0 * (1.0 - state.dv)
+    mapped = refine_state(state, step, lift=rs.lift)
+    mapped = mapped.with_positions(fine.project_volume(mapped.x_last, v_t), mapped.x_prev)
+    mapped = restore_solver(fine_solver, rng, replace(mapped, counters=solver.counters.as_dict()), v_t)
+    eq, cont = find_equilibrium(fine_solver, mapped.x_last, v_t, mapped.continuation, rng)
+    info.update(newton_iterations=eq.iterations, seconds=clock() - t0, min_edge_over_r=min_rest_edge(fine.geometry))
+    if not eq.converged:
+        log.warning("refinement at dV/V %.4f: no equilibrium on the %d-vertex mesh (residual %.2e); "
+                    "kept the %d-vertex mesh", state.dv, fine.geometry.n_vertices, eq.residual, mesh.n_vertices)
+        rng.bit_generator.state = state.rng_state  # the coarse run goes on as if nothing was tried
+        return model, solver, replace(state, refinements=done + (dict(info, outcome="re-solve failed"),))
+    k = state.k + 1
+    event = (f"refined {mesh.n_vertices} -> {fine.geometry.n_vertices} vertices "
+             f"({', '.join(f'{r} {n}' for r, n in info['marked'].items())} faces marked)")
+    log.info("%s at dV/V %.4f: re-solved in %d iterations", event, state.dv, eq.iterations)
+    info = dict(info, outcome="refined")
+    new = replace(mapped, records=state.records + (_record(fine, k, state.dv, eq, event, clock()),), x_last=eq.x,
+                  k=k, refinements=done + (info,), **snapshot(fine_solver, cont, rng, eq.x), elapsed_seconds=clock())
+    return fine, fine_solver, new
+
+
 def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings(), *,
             on_equilibrium=None, t_start=None, on_checkpoint=None, resume: DeflationCheckpoint | None = None,
-            stop: StopRequest | None = None):
+            stop: StopRequest | None = None, on_mesh=None):
     """Run the deflation: ``state = advance(...)`` from the rest sphere (or ``resume``) until the
     state says why it stopped. ``on_equilibrium(record, x)`` is called after every equilibrium
     (for incremental writing and progress); ``on_checkpoint(checkpoint)`` after it and after a
@@ -332,30 +412,57 @@ def deflate(model: ShellModel, settings: DeflationSettings = DeflationSettings()
     to save). ``resume``: continue from such a checkpoint instead of starting at the rest sphere
     (CheckpointError if it was written for another run). ``stop``: a StopRequest (interrupt.py)
     checked at the start of every Newton iteration and between a shift search's factorisations,
-    which then raise KeyboardInterrupt. Returns (records, stop_reason, solver)."""
+    which then raise KeyboardInterrupt.
+
+    With ``settings.refine`` the run starts on the initial mesh's labelled copy
+    (refine.adaptive_mesh: the same triangles, rotated; the fingerprint is that mesh's) and
+    refines between equilibria (``refine_mesh``); ``on_mesh(mesh, state)`` is then called after
+    each refinement (mesh: the refine.AdaptiveMesh the run goes on with) before ``on_equilibrium``
+    reports the re-solved equilibrium, and once at the start of a run resumed on a refined mesh.
+    Returns (records, stop_reason, solver); ``solver.model`` is the model the run ended on."""
+    if settings.refine is not None and settings.fold_probe_dv:
+        raise ValueError("fold probes and refinement cannot be combined (the probes' candidates are relaxed "
+                         "on a coarser icosphere and carried over by mesh.prolong, which needs icospheres)")
     if t_start is None:
         t_start = time.perf_counter() - (resume.elapsed_seconds if resume is not None else 0.0)
     clock = lambda: time.perf_counter() - t_start  # noqa: E731
     rng = np.random.default_rng(settings.seed)
-    solver = NewtonSolver(model, settings.newton, stop_check=stop.check if stop is not None else None)
+    if settings.refine is not None:
+        model = model_on(model.material, adaptive_mesh(model.geometry).geometry, model.bending_form)
     fingerprint = run_fingerprint(model, settings) if (on_checkpoint is not None or resume is not None) else None
+    stop_check = stop.check if stop is not None else None
     if resume is None:
+        solver = NewtonSolver(model, settings.newton, stop_check=stop_check)
         state = initial_state(model, solver, settings, rng, clock)
         if state.stop_reason is not None:
             return [], state.stop_reason, solver
         if on_equilibrium is not None:
             on_equilibrium(state.records[-1], state.x_last)
     else:
+        check_fingerprint(resume, fingerprint)
+        model = model_of_state(model, resume.state)
+        solver = NewtonSolver(model, settings.newton, stop_check=stop_check)
         state = resumed_state(model, solver, resume, fingerprint, settings, rng, clock)
+        if on_mesh is not None and state.mesh is not None:
+            on_mesh(state.mesh, state)
     while True:
         if on_checkpoint is not None:
             on_checkpoint(DeflationCheckpoint(fingerprint=fingerprint, state=state))
         new = advance(model, solver, state, settings, rng, clock=clock)
         if new.stop_reason is not None:
             return list(new.records), new.stop_reason, solver
-        if on_equilibrium is not None and len(new.records) > len(state.records):
+        accepted = len(new.records) > len(state.records)
+        if on_equilibrium is not None and accepted:
             on_equilibrium(new.records[-1], new.x_last)
         state = new
+        if settings.refine is not None and accepted:
+            n = len(state.records)
+            model, solver, state = refine_mesh(model, solver, state, settings, rng, clock)
+            if len(state.records) > n:
+                if on_mesh is not None:
+                    on_mesh(state.mesh, state)
+                if on_equilibrium is not None:
+                    on_equilibrium(state.records[-1], state.x_last)
 
 
 def on_spherical_branch(records) -> bool:

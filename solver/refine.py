@@ -25,7 +25,7 @@ near the smooth surface, not on the flat chord).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -41,6 +41,43 @@ from .mesh import (REST_RADIUS_TOL, ReferenceGeometry, connectivity, folded_edge
 RESOLVED_HINGE_DEG = 20.0
 #: Largest relative energy change under one more refinement level of a resolved state.
 RESOLVED_ENERGY_REL = 0.01
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """When a deflation refines its mesh (deflate.py ``refine_mesh``; docs/refinement.md
+    "Refinement during a deflation"). After an accepted equilibrium off the spherical branch the
+    faces marked by ``rules`` are refined and the equilibrium re-solved on the fine mesh.
+
+    rules: "hinge" (faces at a hinge turning by more than ``hinge_deg``: where the mesh does not
+    resolve the shape, the bound of "resolved"), "dimple" (the observed dimple's inverted cap and
+    rim, polar angles 0 .. theta_rim + ``dimple_margin_rad`` about its axis: finding 5 of
+    docs/refinement.md, the Koiter form wants the transitions outside the dimple).
+    A face is marked again only while its generation is below 2 ``max_levels`` (one red
+    refinement adds two) and its longest rest edge is at least ``min_edge`` (R units); a
+    refinement whose fine mesh would exceed ``max_vertices`` is not made, and none after it.
+    At most one refinement per ``interval_dv`` of dV/V (each one costs a model build and a
+    re-solve). ``lift``: new vertices on the Hermite-lifted edge midpoints (Refinement.positions)."""
+
+    rules: tuple = ("hinge", "dimple")
+    hinge_deg: float = RESOLVED_HINGE_DEG
+    dimple_margin_rad: float = 0.15
+    max_levels: int = 1
+    max_vertices: int = 40962
+    min_edge: float = 0.0
+    interval_dv: float = 0.05
+    lift: bool = True
+
+    def __post_init__(self):
+        unknown = set(self.rules) - set(REFINE_RULES)
+        if not self.rules or unknown:
+            raise ValueError(f"refinement rules must be among {REFINE_RULES}, got {tuple(self.rules)}")
+        if self.max_levels < 1 or self.max_vertices < 12 or not self.hinge_deg > 0:
+            raise ValueError("max_levels >= 1, max_vertices >= 12 and hinge_deg > 0 are required")
+
+
+#: The marking rules a deflation can use (RefineSettings.rules).
+REFINE_RULES = ("hinge", "dimple")
 
 
 @dataclass(frozen=True, eq=False)
@@ -226,6 +263,32 @@ def above_edge_length(geometry: ReferenceGeometry, marked: np.ndarray, min_edge:
     return np.asarray(marked, bool) & (h >= min_edge)
 
 
+def deflation_marks(mesh: AdaptiveMesh, x: np.ndarray, settings: RefineSettings, observation=None) -> dict:
+    """The faces a deflation refines at positions ``x`` (RefineSettings): one mask per rule
+    (``observation``: observe.ShapeObservation of x, needed by "dimple"; no dimple, no marks),
+    each restricted to the faces below the level cap and above the edge floor. Returns
+    {rule: mask}; their union is what to refine."""
+    g = mesh.geometry
+    out = {}
+    for rule in settings.rules:
+        if rule == "hinge":
+            m = mark_hinge_angle(g, x, np.radians(settings.hinge_deg))
+        elif observation is not None and observation.state in ("axisymmetric", "polygonal"):
+            m = mark_band(g, np.asarray(observation.axis, float), 0.0,
+                          observation.rim_angle_rad + settings.dimple_margin_rad)
+        else:
+            m = np.zeros(len(g.faces), bool)
+        m = above_edge_length(g, m & (mesh.generation < 2 * settings.max_levels), settings.min_edge)
+        out[rule] = m
+    return out
+
+
+def min_rest_edge(geometry: ReferenceGeometry) -> float:
+    """The shortest rest edge (R units)."""
+    d = geometry.x0[geometry.edges[:, 0]] - geometry.x0[geometry.edges[:, 1]]
+    return float(np.linalg.norm(d, axis=1).min())
+
+
 # -- mesh quality -----------------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -300,11 +363,11 @@ def _fans(f, n):
 # -- a state on the refined mesh, and when it is resolved ---------------------------------------
 
 def refine_state(state, refinement: Refinement, lift: bool = False):
-    """A DeflationState (solver/state.py) on the fine mesh: its last two equilibria mapped over
-    (``Refinement.positions``), the solver continuation dropped (state.restore_solver rebuilds
+    """A DeflationState (solver/state.py) on the fine mesh (``state.mesh`` the fine AdaptiveMesh):
+    its last two equilibria mapped over (``Refinement.positions``), the solver continuation dropped (state.restore_solver rebuilds
     it on the fine mesh); everything mesh-free kept."""
     x_prev = None if state.x_prev is None else refinement.positions(state.x_prev, lift)
-    return state.with_positions(refinement.positions(state.x_last, lift), x_prev)
+    return replace(state.with_positions(refinement.positions(state.x_last, lift), x_prev), mesh=refinement.fine)
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,10 @@
 
 Outputs (when ``out_dir`` is given): ``trajectory.csv`` (rewritten atomically after every
 equilibrium, so an interrupted run keeps what it finished), ``summary.json`` and PLY meshes
-of chosen steps under ``meshes/`` (readable by ParaView, MeshLab, trimesh).
+of chosen steps under ``meshes/`` (readable by ParaView, MeshLab, trimesh). A run that refines
+its mesh writes the rest shell of every mesh it used (``meshes/rest.ply`` the initial one,
+``meshes/rest_step<k>_v<N>.ply`` each refined one, from step k on), so that every exported
+state has its rest mesh vertex for vertex; ``summary.json`` "mesh" says which file is which.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from .material import Material
 from .mesh import default_vertices, icosphere_subdivisions, ICOSPHERE_VERTICES
 from .model import BENDING_FORMS, build_model
 from .newton import NewtonSettings
+from .refine import RefineSettings, min_rest_edge
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +74,7 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
              fold_probe_dv: tuple = (), hold_release: float | None = None,
              bending: str = "koiter", resume: bool = False,
              checkpoint_every_s: float | None = 30.0, final_mesh: bool = True,
-             stop_when_folded: bool = False) -> SimulationResult:
+             stop_when_folded: bool = False, refine: RefineSettings | None = None) -> SimulationResult:
     """Deflate a shell of Foppl-von Karman number ``fvk`` and Poisson ratio ``poisson``
     from DeltaV/V = 0 to ``dv_max``; see deflate.py for the protocol. ``bending``: the
     minimised bending energy, 'koiter' (midedge Koiter, default), 'cotangent' (the paper's
@@ -85,6 +89,10 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     longer resolves the shape; DeflationSettings.stop_when_folded). ``final_mesh``: also export the
     last equilibrium's mesh (``meshes/final_step*.ply``). With any
     mesh export the rest shell is written too (``meshes/rest.ply``, same vertices and faces).
+    ``refine``: refine the mesh locally between equilibria (refine.RefineSettings,
+    deflate.refine_mesh); the summary's "mesh" then records the mesh the run ended with (vertices,
+    faces, largest face generation, shortest rest edge) and every refinement, and ``faces`` of the
+    result are the final mesh's.
     """
     if bending not in BENDING_FORMS:
         raise ValueError(f"bending must be one of {tuple(BENDING_FORMS)}, got {bending!r}")
@@ -109,7 +117,7 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     model = build_model(material, vertices, bending)
     settings = DeflationSettings(dv_max=dv_max, seed=seed, step_max=step_max, newton=newton or NewtonSettings(),
                                  fold_probe_dv=tuple(fold_probe_dv), hold_release=hold_release,
-                                 stop_when_folded=stop_when_folded)
+                                 stop_when_folded=stop_when_folded, refine=refine)
     # A resumed checkpoint's fingerprint and dV/V are checked by deflate, before it writes anything.
     if start is None and ckpt_path is not None and ckpt_path.exists() and checkpoint_every_s is not None:
         # Starting over would overwrite it at the first equilibrium: a lost multi-hour state.
@@ -123,7 +131,14 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
         bar = tqdm(total=round(dv_max * 1000), unit="‰ dV/V", desc=f"fvk={fvk:g} nu={poisson:g}", leave=True)
     done_dv = start.dvs[-1] if start is not None else -1.0
     pending_mesh = sorted(v for v in mesh_dv if done_dv + 1e-9 < v <= dv_max + 1e-9)
-    faces = model.geometry.faces
+    # The rest mesh of the current state (a refined run's changes; deflate's on_mesh) and the
+    # rest files written for each one.
+    mesh_now = [start.state.mesh if start is not None else None]
+    rest_files = [dict(step=0, vertices=vertices, file="meshes/rest.ply")]
+    if start is not None:
+        rest_files += [dict(step=r["step"] + 1, vertices=r["vertices"], file=_rest_name(r["step"] + 1, r["vertices"]))
+                       for r in start.state.refinements if r.get("outcome") == "refined"]
+    faces_now = lambda: model.geometry.faces if mesh_now[0] is None else mesh_now[0].geometry.faces  # noqa: E731
     last_x = [start.x_last if start is not None else model.geometry.x0]
     latest = [None, True]  # last checkpoint handed over by deflate, and whether it is saved
     saved_at = [-np.inf]
@@ -145,6 +160,12 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
                           energy="CST Green-strain stretching + " + BENDING_FORMS[bending]),
         )
         s.update(transitions(recs, material) if recs else {})
+        final = model.geometry if mesh_now[0] is None else mesh_now[0].geometry
+        refinements = list(latest[0].state.refinements) if latest[0] is not None else []
+        s["mesh"] = dict(vertices=int(final.n_vertices), faces=int(len(final.faces)),
+                         max_generation=0 if mesh_now[0] is None else int(mesh_now[0].generation.max()),
+                         min_edge_over_r=min_rest_edge(final), mean_edge_over_r=final.mean_edge_length,
+                         refined=mesh_now[0] is not None, refinements=refinements, rest_files=list(rest_files))
         if solver is not None:
             c = solver.counters.as_dict()
             s["counters"] = dict(newton_iterations=c["iterations"], factorizations=c["factorizations"],
@@ -176,22 +197,32 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
         if out is not None:
             atomic_write(out / "trajectory.csv", pd.DataFrame(rows).to_csv(index=False).encode())
             while pending_mesh and rec.dv_over_v >= pending_mesh[0] - 1e-9:
-                export_mesh(out / "meshes" / f"step{rec.step:04d}_dv{rec.dv_over_v:.3f}.ply", x, faces)
+                export_mesh(out / "meshes" / f"step{rec.step:04d}_dv{rec.dv_over_v:.3f}.ply", x, faces_now())
                 pending_mesh.pop(0)
+
+    def on_mesh(mesh, state):
+        mesh_now[0] = mesh
+        if any(r["vertices"] == mesh.n_vertices for r in rest_files):
+            return  # a resumed run's mesh: written by the interrupted run (each refinement adds vertices)
+        name = _rest_name(state.k, mesh.n_vertices)
+        rest_files.append(dict(step=state.k, vertices=mesh.n_vertices, file=name))
+        if out is not None and (pending_mesh or final_mesh):
+            export_mesh(out / name, mesh.geometry.x0, mesh.geometry.faces)
 
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         if (pending_mesh or final_mesh) and not (out / "meshes" / "rest.ply").exists():
             # The rest shell, vertex for vertex: `shellinfer observe --rest` reads V0 and the
             # material depression criterion from it (observe.observe_surface).
-            export_mesh(out / "meshes" / "rest.ply", model.geometry.x0, faces)
+            export_mesh(out / "meshes" / "rest.ply", model.geometry.x0, model.geometry.faces)
     solver = None
     try:
         # Signals during the deflation stop it at the next Newton iteration (interrupt.py), so that
         # the checkpoint below is saved even when the signal lands inside compiled code.
         with deferred_stop() as request:
             recs, stop, solver = deflate(model, settings, on_equilibrium=on_eq, t_start=t0, resume=start,
-                                         on_checkpoint=on_checkpoint if out is not None else None, stop=request)
+                                         on_checkpoint=on_checkpoint if out is not None else None, stop=request,
+                                         on_mesh=on_mesh)
     except CheckpointError as e:
         raise CheckpointError(f"{ckpt_path}: {e}") from None
     except KeyboardInterrupt:
@@ -206,8 +237,14 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
     summary = summary_dict(recs, stop, wall, solver)
     if out is not None:
         if recs and final_mesh:
-            export_mesh(out / "meshes" / f"final_step{recs[-1].step:04d}_dv{recs[-1].dv_over_v:.3f}.ply", last_x[0], faces)
+            export_mesh(out / "meshes" / f"final_step{recs[-1].step:04d}_dv{recs[-1].dv_over_v:.3f}.ply", last_x[0],
+                        faces_now())
         atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=json_default).encode())
     if stop == "interrupted":
         raise KeyboardInterrupt
-    return SimulationResult(pd.DataFrame(rows), summary, last_x[0], faces)
+    return SimulationResult(pd.DataFrame(rows), summary, last_x[0], faces_now())
+
+
+def _rest_name(step: int, vertices: int) -> str:
+    """The rest mesh file of a refined mesh first used at ``step``."""
+    return f"meshes/rest_step{step:04d}_v{vertices}.ply"

@@ -10,9 +10,10 @@ shift, the eigenvector guess and the tangent predictor, whose factorisation a li
 a checkpoint stores as the point where it was made) and the work counters; the NewtonSolver itself
 is a per-mesh workspace.
 
-Mesh dependence (for a change of mesh, e.g. a local refinement): only ``x_last``, ``x_prev`` and
+Mesh dependence (for a change of mesh, e.g. a local refinement): only ``x_last``, ``x_prev``,
 the continuation (the hold's targets, the shift, the eigenvector guess and the predictor point)
-refer to the mesh's vertices. The records, volumes, step, probes, generator, buckling axis, hold
+and ``mesh`` (the refined rest mesh, None while the run is on its initial one) refer to the
+mesh's vertices. The records, volumes, step, probes, generator, buckling axis, hold
 axis, counters and resumes do not. ``with_positions`` maps a state onto another mesh: the
 positions replaced, the continuation dropped (None); ``restore_solver`` then rebuilds it on the
 new mesh (the hold re-anchored at the new positions about the same axis, the tangent predictor
@@ -49,6 +50,12 @@ class DeflationState:
     elapsed_seconds: float         # compute time of the run up to this state
     resumes: tuple = field(default=())  # earlier resumes: ({"step", "dv_over_v", "elapsed_seconds"}, ...)
     stop_reason: str | None = None      # why the deflation ended; None: it goes on
+    # The rest mesh x_last lives on when the run refines (refine.AdaptiveMesh: geometry and face
+    # generations) [mesh]; None: the run's own initial mesh (no refinement so far, or none asked).
+    mesh: object = None
+    # The refinements made so far, mesh-free ({"step", "dv_over_v", "vertices", ...} each;
+    # deflate.refine_mesh).
+    refinements: tuple = field(default=())
 
     # The continuation's entries, by the names checkpoints had before the state was one value.
     @property

@@ -44,6 +44,18 @@ def register(subparsers):
     p.add_argument("--stop-when-folded", action="store_true",
                    help="end at the first equilibrium with faces folded past 90 deg onto each other (the mesh "
                         "no longer resolves the shape there; table runs do this)")
+    p.add_argument("--refine", nargs="+", choices=("hinge", "dimple"), default=None, metavar="RULE",
+                   help="refine the mesh locally between equilibria after the first buckling, where RULE "
+                        "marks faces: hinge (hinges turning more than --refine-hinge-deg), dimple (the inverted "
+                        "cap and its rim); the equilibrium is re-solved on the refined mesh (default: no refinement)")
+    p.add_argument("--refine-hinge-deg", type=float, default=None, metavar="DEG",
+                   help="hinge rule's bound in degrees (default: the resolution bound, 20)")
+    p.add_argument("--refine-max-levels", type=int, default=None, metavar="L",
+                   help="times a region may be refined (default 1)")
+    p.add_argument("--refine-max-vertices", type=int, default=None, metavar="N",
+                   help="no refinement whose mesh would have more vertices (default 40962)")
+    p.add_argument("--refine-min-edge", type=float, default=None, metavar="E",
+                   help="no face refined whose longest rest edge is below E (units of R; default 0)")
     p.add_argument("--linear-solver", choices=("auto", "scipy"), default="auto",
                    help="auto: MKL PARDISO when installed (fast, with inertia), else scipy SuperLU")
     p.add_argument("--resume", action="store_true",
@@ -68,6 +80,12 @@ def _validate(args):
         raise InputError(f"--hold-release must be positive, got {args.hold_release}")
     if any(not (0.0 < v < 1.0) for v in args.fold_probes):
         raise InputError(f"--fold-probes values must lie in (0, 1), got {list(args.fold_probes)}")
+    if args.refine is None and any(v is not None for v in (args.refine_hinge_deg, args.refine_max_levels,
+                                                           args.refine_max_vertices, args.refine_min_edge)):
+        raise InputError("--refine-hinge-deg, --refine-max-levels, --refine-max-vertices and --refine-min-edge "
+                         "need --refine")
+    if args.refine is not None and args.fold_probes:
+        raise InputError("--refine and --fold-probes cannot be combined (the probes need icospheres)")
     if args.vertices is not None and not (12 <= args.vertices <= 200000):
         raise InputError(f"--vertices must lie in [12, 200000], got {args.vertices}")
     out = os.path.abspath(args.out)
@@ -89,6 +107,17 @@ def run(args) -> int:
     from ..solver.checkpoint import CheckpointError
     from ..solver.simulate import DEFAULT_MESH_DV
 
+    refine = None
+    if args.refine is not None:
+        from ..solver.refine import RefineSettings
+
+        given = dict(hinge_deg=args.refine_hinge_deg, max_levels=args.refine_max_levels,
+                     max_vertices=args.refine_max_vertices, min_edge=args.refine_min_edge)
+        try:
+            refine = RefineSettings(rules=tuple(dict.fromkeys(args.refine)),
+                                    **{k: v for k, v in given.items() if v is not None})
+        except ValueError as exc:
+            raise InputError(f"--refine: {exc}") from None
     mat_note = 12 * (1 - args.poisson**2) / args.fvk
     if args.poisson > 0.5 or mat_note > 0.01:
         log.warning("outside the thin isotropic shell range (nu <= 1/2, 12(1-nu^2)/fvk << 1): "
@@ -99,7 +128,8 @@ def run(args) -> int:
                        mesh_dv=tuple(args.mesh_at) if args.mesh_at is not None else DEFAULT_MESH_DV,
                        newton=NewtonSettings(backend=args.linear_solver), step_max=args.step_max,
                        fold_probe_dv=tuple(args.fold_probes), hold_release=args.hold_release,
-                       bending=args.bending, resume=args.resume, stop_when_folded=args.stop_when_folded)
+                       bending=args.bending, resume=args.resume, stop_when_folded=args.stop_when_folded,
+                       refine=refine)
     except CheckpointError as exc:
         raise InputError(f"cannot resume: {exc}" if args.resume else str(exc)) from None
     except KeyboardInterrupt:
@@ -108,7 +138,10 @@ def run(args) -> int:
         return 130
     s = res.summary
     fmt = lambda v: "none" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))  # noqa: E731
-    print(f"{s['steps']} equilibria to dV/V = {s['dv_reached']:.3f} on {s['vertices']} vertices "
+    mesh = s["mesh"]
+    ended = (f", refined {sum(r['outcome'] == 'refined' for r in mesh['refinements'])} times to {mesh['vertices']}"
+             if mesh["refined"] else "")
+    print(f"{s['steps']} equilibria to dV/V = {s['dv_reached']:.3f} on {s['vertices']} vertices{ended} "
           f"in {s['wall_seconds']:.1f} s ({s['stop_reason']})")
     print(f"first buckling dV/V = {fmt(s.get('buckle1_dv_over_v'))} (theory {s['theory']['buckle1_dv_over_v']:.4g}), "
           f"DeltaP/DeltaP_L = {fmt(s.get('buckle1_pressure_over_landau'))} "

@@ -1,7 +1,9 @@
 """Local mesh refinement (solver/refine.py, docs/refinement.md): conformity and shape after
 repeated local refinement, the rest state on a refined sphere, finite-difference derivatives of
 every energy there, a Newton relaxation at imposed volume, states mapped onto a finer mesh, the
-marking rules and the resolution check."""
+marking rules and the resolution check; and the refinement during a deflation (deflate.refine_mesh):
+the run refined after buckling, resumed across the mesh change, and simulate's record and export
+of the final mesh."""
 
 import dataclasses
 import hashlib
@@ -11,6 +13,9 @@ import pytest
 from scipy.spatial import cKDTree
 
 from shellinfer.solver import refine as R
+from shellinfer.solver import simulate
+from shellinfer.solver.checkpoint import load_checkpoint, save_checkpoint
+from shellinfer.solver.deflate import DeflationSettings, deflate
 from shellinfer.solver.material import Material
 from shellinfer.solver.mesh import build_reference, icosphere, reference_from_mesh
 from shellinfer.solver.model import BENDING_FORMS, build_model, model_on
@@ -290,3 +295,119 @@ def test_a_dimpled_equilibrium_refined_at_its_rim_and_relaxed_again():
     assert end[True][0] == pytest.approx(mc.energy(eq.x), rel=0.10)
     assert end[True][1] == pytest.approx(eq.lam, rel=0.03)
     assert 0 < start[True] < start[False] / 2
+
+
+# -- refinement during a deflation (deflate.refine_mesh, docs/refinement.md) ----------------------
+
+# As in test_checkpoint.py: a thick shell on 642 vertices buckles (an axisymmetric dimple, held) near
+# dV/V 0.13 within seconds; the first equilibrium after it is refined (hinge and dimple rules), once
+# (interval_dv), and the run goes on to dv_max on the fine mesh.
+DEFL_FVK, DEFL_NU, DEFL_NV = 800.0, 0.3, 642
+DEFL_REFINE = R.RefineSettings(interval_dv=0.1, max_vertices=3000)
+DEFL_SETTINGS = DeflationSettings(dv_max=0.145, seed=3, refine=DEFL_REFINE)
+
+
+@pytest.fixture(scope="module")
+def refined_run():
+    checkpoints, meshes = [], []
+    records, stop, solver = deflate(build_model(Material(DEFL_FVK, DEFL_NU), DEFL_NV), DEFL_SETTINGS,
+                                    on_checkpoint=checkpoints.append, on_mesh=lambda m, s: meshes.append((m, s.k)))
+    assert stop == "reached dv_max"
+    return records, checkpoints, meshes, solver
+
+
+def test_a_deflation_refines_after_buckling_and_goes_on_on_the_fine_mesh(refined_run):
+    records, checkpoints, meshes, solver = refined_run
+    events = [i for i, r in enumerate(records) if r.event.startswith("refined")]
+    assert len(events) == 1 and len(meshes) == 1
+    i = events[0]
+    coarse, fine = records[i - 1], records[i]
+    fine_mesh, k = meshes[0]
+    assert coarse.state != "spherical" and all(r.state == "spherical" for r in records[:i - 1])  # after buckling
+    assert fine.step == coarse.step + 1 == k and fine.dv_over_v == coarse.dv_over_v  # re-solved at the same dV/V
+    assert fine.event.startswith(f"refined {DEFL_NV} -> {fine_mesh.n_vertices} vertices")
+    assert DEFL_NV < fine_mesh.n_vertices <= DEFL_REFINE.max_vertices and i < len(records) - 1
+    assert all(r.converged and r.stable for r in records)
+    # The same state on the finer mesh: pressure and energy close (measured +3 % and -1 %).
+    assert fine.pressure_over_landau == pytest.approx(coarse.pressure_over_landau, rel=0.1)
+    assert fine.energy_total == pytest.approx(coarse.energy_total, rel=0.1)
+    assert fine.hinge_angle_max_deg < coarse.hinge_angle_max_deg  # the refinement resolves the rim better
+    # The run ends on the fine mesh; its state carries the mesh and the refinement.
+    assert solver.model.geometry is fine_mesh.geometry
+    assert R.mesh_quality(fine_mesh.geometry.x0, fine_mesh.geometry.faces).ok
+    last = checkpoints[-1].state
+    assert last.mesh is fine_mesh and last.x_last.shape == (fine_mesh.n_vertices, 3)
+    (info,) = last.refinements
+    assert info["outcome"] == "refined" and info["vertices"] == fine_mesh.n_vertices and info["step"] == coarse.step
+    assert info["marked"]["dimple"] > 0 and info["max_generation"] == fine_mesh.generation.max() >= 2
+    # Before the refinement the checkpoints are on the initial mesh.
+    assert all((c.state.mesh is None) == (len(c.state.records) <= i) for c in checkpoints)
+    assert all(c.state.mesh is fine_mesh for c in checkpoints if c.state.mesh is not None)
+
+
+@pytest.mark.parametrize("where", ["after", "before"])
+def test_a_deflation_resumed_across_the_mesh_change_gives_the_same_run(refined_run, tmp_path, where):
+    """Through the file, as after a kill: from the checkpoint just after the refinement (the
+    refined mesh rebuilt from the file) and from the one just before it (the last spherical
+    state: the buckling and the refinement made again): the same equilibria as the
+    uninterrupted run, on the same final mesh."""
+    records, checkpoints, meshes, solver = refined_run
+    i = next(j for j, c in enumerate(checkpoints) if c.state.mesh is not None)
+    c = checkpoints[i if where == "after" else i - 1]
+    assert (c.state.mesh is not None) == (where == "after")
+    save_checkpoint(tmp_path / "c.npz", c)
+    loaded = load_checkpoint(tmp_path / "c.npz")
+    if where == "after":
+        np.testing.assert_array_equal(loaded.state.mesh.geometry.faces, meshes[0][0].geometry.faces)
+        np.testing.assert_array_equal(loaded.state.mesh.generation, meshes[0][0].generation)
+        assert loaded.state.refinements == c.state.refinements
+    again, stop, solver2 = deflate(build_model(Material(DEFL_FVK, DEFL_NU), DEFL_NV), DEFL_SETTINGS, resume=loaded)
+    assert stop == "reached dv_max" and len(again) == len(records)
+    for a, b in zip(records, again):
+        assert a.step == b.step and a.dv_over_v == pytest.approx(b.dv_over_v, abs=1e-12) and a.event == b.event
+        assert a.state == b.state and a.pressure_over_landau == pytest.approx(b.pressure_over_landau, rel=1e-7)
+        assert a.energy_total == pytest.approx(b.energy_total, rel=1e-9)
+    np.testing.assert_array_equal(solver2.model.geometry.faces, solver.model.geometry.faces)
+
+
+def test_a_state_on_a_mesh_that_does_not_refine_the_runs_is_refused(refined_run):
+    from shellinfer.solver.checkpoint import CheckpointError
+    from shellinfer.solver.deflate import model_of_state
+
+    _, checkpoints, meshes, _ = refined_run
+    state = checkpoints[-1].state
+    model = build_model(Material(DEFL_FVK, DEFL_NU), DEFL_NV)
+    assert model_of_state(model, state).geometry is state.mesh.geometry
+    g = state.mesh.geometry
+    turned = R.AdaptiveMesh(reference_from_mesh(g.x0[:, [1, 2, 0]], g.faces), state.mesh.generation)
+    with pytest.raises(CheckpointError, match="does not refine"):
+        model_of_state(model, dataclasses.replace(state, mesh=turned))
+    with pytest.raises(ValueError, match="fold probes"):
+        deflate(model, dataclasses.replace(DEFL_SETTINGS, fold_probe_dv=(0.1,)))
+    with pytest.raises(ValueError, match="rules"):
+        R.RefineSettings(rules=("rim",))
+
+
+def test_simulate_with_refinement_records_and_exports_the_final_mesh(tmp_path):
+    import json
+
+    import trimesh
+
+    res = simulate(DEFL_FVK, DEFL_NU, vertices=DEFL_NV, dv_max=0.14, seed=3, out_dir=tmp_path, mesh_dv=(0.14,),
+                   refine=R.RefineSettings(rules=("dimple",), interval_dv=0.1))
+    s = json.loads((tmp_path / "summary.json").read_text())
+    mesh = s["mesh"]
+    assert mesh["refined"] and mesh["vertices"] > DEFL_NV and mesh["max_generation"] >= 2
+    assert [r["outcome"] for r in mesh["refinements"]] == ["refined"]
+    assert mesh["refinements"][0]["marked"] == {"dimple": mesh["refinements"][0]["marked"]["dimple"]}
+    assert s["settings"]["refine"]["rules"] == ["dimple"] and s["vertices"] == DEFL_NV
+    assert [f["vertices"] for f in mesh["rest_files"]] == [DEFL_NV, mesh["vertices"]]
+    assert res.faces.shape == (mesh["faces"], 3) and res.final_positions.shape == (mesh["vertices"], 3)
+    for f in mesh["rest_files"]:
+        assert len(trimesh.load(tmp_path / f["file"], process=False).vertices) == f["vertices"]
+    (final,) = (tmp_path / "meshes").glob("final_step*.ply")
+    (at,) = (tmp_path / "meshes").glob("step*_dv0.140.ply")
+    for path in (final, at):
+        ply = trimesh.load(path, process=False)
+        assert len(ply.vertices) == mesh["vertices"] and len(ply.faces) == mesh["faces"]
+    assert res.trajectory["event"].str.startswith("refined").sum() == 1
