@@ -41,7 +41,7 @@ from .state import DeflationState, restore_solver, snapshot
 
 # Re-exported: the protocol's actions lived here before protocol.py.
 __all__ = ["DeflationSettings", "DeflationState", "advance", "deflate", "initial_state", "resumed_state",
-           "refine_mesh", "model_of_state",
+           "refine_mesh", "relax_refined", "model_of_state",
            "buckled_start", "mirror_buckled", "observe", "pogorelov_cap", "probe_folds", "release_hold",
            "on_spherical_branch", "transitions"]
 
@@ -136,6 +136,7 @@ def _record(model: ShellModel, k: int, dv: float, eq, event: str, wall_seconds: 
         energy_koiter=et["koiter"], energy_total=et["total"], state=ob.state, folds=ob.folds,
         folds_candidate=ob.folds_candidate, fold_snr=ob.fold_snr, rim_convexity=ob.rim_convexity,
         n_dimples=ob.n_dimples, rim_radius_over_r=ob.rim_radius_over_r, rim_angle_rad=ob.rim_angle_rad,
+        folds_sd=ob.folds_sd, p_polygonal=ob.p_polygonal,
         depth_over_r=ob.depth_over_r, stable=eq.stable, newton_iterations=eq.iterations,
         escapes=eq.escapes, residual=eq.residual, hold_force=eq.hold_force,
         pin_reaction=eq.pin_reaction, converged=eq.converged, wall_seconds=wall_seconds,
@@ -344,6 +345,26 @@ def model_of_state(model: ShellModel, state: DeflationState) -> ShellModel:
     return model_on(model.material, g, model.bending_form)
 
 
+def relax_refined(model: ShellModel, solver: NewtonSolver, state: DeflationState, step, settings: DeflationSettings,
+                  rng: np.random.Generator):
+    """The state's last equilibrium carried over one refinement ``step`` (refine.Refinement of
+    ``state.mesh``, or of the initial mesh's labelled copy) and relaxed there at the same dV/V of
+    the fine mesh's own rest volume: the fine model, a fresh NewtonSolver (``solver``'s stop check
+    and work counters continued), the positions mapped (refine.refine_state; Hermite-lifted when
+    settings.refine.lift) and projected onto that volume, the state restored
+    (state.restore_solver: hold re-anchored about ``hold_axis``, generator), then Newton.
+    Returns (fine model, fine solver, mapped state, equilibrium, continuation)."""
+    lift = settings.refine.lift if settings.refine is not None else True
+    fine = model_on(model.material, step.fine.geometry, model.bending_form)
+    fine_solver = NewtonSolver(fine, settings.newton, stop_check=solver.stop_check)
+    v_t = fine.volume0 * (1.0 - state.dv)
+    mapped = refine_state(state, step, lift=lift)
+    mapped = mapped.with_positions(fine.project_volume(mapped.x_last, v_t), mapped.x_prev)
+    mapped = restore_solver(fine_solver, rng, replace(mapped, counters=solver.counters.as_dict()), v_t)
+    eq, cont = find_equilibrium(fine_solver, mapped.x_last, v_t, mapped.continuation, rng)
+    return fine, fine_solver, mapped, eq, cont
+
+
 def refine_mesh(model: ShellModel, solver: NewtonSolver, state: DeflationState, settings: DeflationSettings,
                 rng: np.random.Generator, clock):
     """Local refinement after an accepted equilibrium (settings.refine; docs/refinement.md
@@ -379,13 +400,7 @@ def refine_mesh(model: ShellModel, solver: NewtonSolver, state: DeflationState, 
         log.info("refinement at dV/V %.4f not made: %d vertices > max_vertices %d", state.dv,
                  step.fine.n_vertices, rs.max_vertices)
         return model, solver, replace(state, refinements=done + (dict(info, outcome="vertex cap"),))
-    fine = model_on(model.material, step.fine.geometry, model.bending_form)
-    fine_solver = NewtonSolver(fine, settings.newton, stop_check=solver.stop_check)
-    v_t = fine.volume0 * (1.0 - state.dv)
-    mapped = refine_state(state, step, lift=rs.lift)
-    mapped = mapped.with_positions(fine.project_volume(mapped.x_last, v_t), mapped.x_prev)
-    mapped = restore_solver(fine_solver, rng, replace(mapped, counters=solver.counters.as_dict()), v_t)
-    eq, cont = find_equilibrium(fine_solver, mapped.x_last, v_t, mapped.continuation, rng)
+    fine, fine_solver, mapped, eq, cont = relax_refined(model, solver, state, step, settings, rng)
     info.update(newton_iterations=eq.iterations, seconds=clock() - t0, min_edge_over_r=min_rest_edge(fine.geometry))
     if not eq.converged:
         log.warning("refinement at dV/V %.4f: no equilibrium on the %d-vertex mesh (residual %.2e); "
