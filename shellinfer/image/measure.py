@@ -120,18 +120,21 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
     if img.ndim != 2:
         raise MeasurementError(f"{file}: expected a grey image, got shape {img.shape}")
     rng = rng if rng is not None else np.random.default_rng(0)
-    lo, hi = np.percentile(img, [0.1, 99.9])  # one partition of the full image for both
+    # Uniform: the 0.1-99.9 % range of every 4th pixel in both directions is empty (a full-image
+    # partition cost ~20 ms of a 2-megapixel image's budget; a capsule is far larger than 4 px).
+    lo, hi = np.percentile(img[::4, ::4], [0.1, 99.9])
     span = float(hi - lo)
     if not span > 0:
         raise MeasurementError(f"{file}{_pg(page)}: no capsule found (the image is uniform)")
-    cands, _, _ = find_candidates(img)
+    fits = {}  # outlines refined while choosing the candidates, reused below
+    cands, _, _ = find_candidates(img, fits=fits)
     if not cands:
         raise MeasurementError(f"{file}{_pg(page)}: no capsule found (no round object stands out of the background)")
     H, W = img.shape
     out = []
     for cand in cands:
         others = [o for o in cands if o is not cand]
-        fit = refine_outline(img, cand, others)
+        fit = refine_outline(img, cand, others, fits=fits)
         if fit is None:
             out.append(CapsuleMeasurement(file, page, "error", "outline fit failed", cand.x, cand.y, cand.r,
                                           near_border=cand.touches_border))

@@ -45,6 +45,7 @@ CANNY_HI, CANNY_LO = 5.0, 2.5  # hysteresis thresholds in gradient-noise sigmas 
 # CANNY_HI sigmas): smooth shading on a large shell (and its 8-bit contour steps) is many noise sigmas
 # but a small fraction of a silhouette's step.
 EDGE_REL_HI, EDGE_REL_LO = 0.12, 0.06
+NOISE_STRIDE = 2  # the noise model is fitted on every 2nd pixel in each direction
 MAX_EDGE_PIXELS = 40000  # strongest edge pixels kept for voting (cost bound on textured fields)
 OCTAVE_BASE = 6.0  # smallest proposal radius, working px; octave j covers [6, 12) * 2^j
 VOTES_PER_RADIUS = 8  # an arc of radius r votes with about this many pixels per radian at most
@@ -123,12 +124,14 @@ def noise_level(work: np.ndarray, sm: np.ndarray) -> np.ndarray:
     """
     import cv2
 
-    res = (work - cv2.GaussianBlur(work, (0, 0), 1.0)).ravel()
-    v = sm.ravel()
+    # The model's statistics from every NOISE_STRIDE-th pixel in each direction (its 16 bins' scatter
+    # needs far fewer pixels than the working copy holds; it is evaluated at every pixel below).
+    res = (work - cv2.GaussianBlur(work, (0, 0), 1.0))[::NOISE_STRIDE, ::NOISE_STRIDE].ravel()
+    v = sm[::NOISE_STRIDE, ::NOISE_STRIDE].ravel()
     lo, hi = np.percentile(v, [0.5, 99.5])
     edges = np.linspace(lo, hi + 1e-9, 17)
     b = np.clip(np.digitize(v, edges) - 1, 0, 15)
-    order = np.argsort(b, kind="stable")
+    order = np.argsort(b.astype(np.uint8), kind="stable")  # 16 keys: a radix sort, same order
     counts = np.bincount(b, minlength=16)
     starts = np.concatenate([[0], np.cumsum(counts)])
     xs, ys, ws = [], [], []
@@ -431,13 +434,13 @@ def _inside(c, shape) -> bool:
     return c.x - c.r >= 0 and c.y - c.r >= 0 and c.x + c.r <= shape[1] and c.y + c.r <= shape[0]
 
 
-def _roundness(img, cand, others):
+def _roundness(img, cand, others, fits):
     """Relative residual of the refined outline (rms / r); inf when the refinement fails."""
-    fit = refine_outline(img, cand, others)
+    fit = refine_outline(img, cand, others, fits=fits)
     return fit.rms / fit.r if fit is not None else np.inf
 
 
-def find_candidates(img: np.ndarray, *, min_radius_px: float = 8.0):
+def find_candidates(img: np.ndarray, *, min_radius_px: float = 8.0, fits: dict | None = None):
     """Capsule candidates (full-resolution pixels), a working-scale label image of their discs, the scale.
 
     Two cues: closed edges (edge_candidates) and regions differing from a smooth background
@@ -445,6 +448,7 @@ def find_candidates(img: np.ndarray, *, min_radius_px: float = 8.0):
     discs) the region cue's is kept unless the edge cue's refined outline is clearly rounder (EDGE_ROUNDER:
     the region cue's background fit and outermost-edge rule fail on large capsules, partial limbs and
     halos; the edge cue fails on matte limbs that fade into the field without a step).
+    ``fits``: a dict that keeps the outlines refined while judging the cues (refine_outline's memo).
     """
     import cv2
 
@@ -454,7 +458,7 @@ def find_candidates(img: np.ndarray, *, min_radius_px: float = 8.0):
     for rc in region:
         rivals = [c for c in out if _overlap(c, rc)]
         others = [o for o in out if o not in rivals]
-        r_rc = _roundness(img, rc, others) if rivals else np.inf
+        r_rc = _roundness(img, rc, others, fits) if rivals else np.inf
         # The region cue cannot tell a halo from the capsule: a halo-corrected edge outline stands, and
         # so does one clearly rounder than the region cue's. Several rivals are each judged so (two
         # spurious border-cut edge circles over one large capsule must not hide it).
@@ -462,7 +466,7 @@ def find_candidates(img: np.ndarray, *, min_radius_px: float = 8.0):
         # outside the frame) does not outrank a region seen whole.
         standing = [ec for ec in rivals
                     if (ec.halo and (_inside(rc, img.shape) <= _inside(ec, img.shape)))
-                    or _roundness(img, ec, [o for o in out if o is not ec]) < EDGE_ROUNDER * r_rc]
+                    or _roundness(img, ec, [o for o in out if o is not ec], fits) < EDGE_ROUNDER * r_rc]
         if not standing:
             out = [o for o in out if o not in rivals] + [rc]
     H, W = round(img.shape[0] * s), round(img.shape[1] * s)
@@ -475,13 +479,25 @@ def find_candidates(img: np.ndarray, *, min_radius_px: float = 8.0):
     return cands, labels, s
 
 
-def refine_outline(img: np.ndarray, cand: Candidate, others=(), *, n_rays: int | None = None) -> CircleFit | None:
+def refine_outline(img: np.ndarray, cand: Candidate, others=(), *, n_rays: int | None = None,
+                   fits: dict | None = None) -> CircleFit | None:
     """Sub-pixel outline: on each ray the strongest edge of the candidate's polarity near its radius, then
     a robust circle fit (twice: the second pass about the first fit's centre).
 
     ``others``: Candidates whose discs are masked out of this capsule's rays (neighbours in the field).
     A region-cue candidate (polarity 0) is refined by outline_region.refine_outermost.
+    ``fits``: a memo (dict) for one image: the result depends only on the candidate's centre, radius and
+    polarity, the neighbours' discs and n_rays, so find_candidates' refinements serve measure_array's.
     """
+    if fits is None:
+        return _refine(img, cand, others, n_rays)
+    key = (cand.x, cand.y, cand.r, cand.polarity, tuple(sorted((o.x, o.y, o.r) for o in others)), n_rays)
+    if key not in fits:
+        fits[key] = _refine(img, cand, others, n_rays)
+    return fits[key]
+
+
+def _refine(img, cand, others, n_rays):
     if cand.polarity == 0:
         return refine_outermost(img, cand, others, n_rays=n_rays)
     fit = _refine_once(img, cand, others, n_rays)

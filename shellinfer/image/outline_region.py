@@ -21,10 +21,12 @@ from dataclasses import replace
 import numpy as np
 
 from .fitting import CircleFit, fit_circle, outline_modulation
+from .sampling import sample_blurred
 
 log = logging.getLogger(__name__)
 
 REGION_WORK_SIDE = 1024
+STAT_STRIDE = 2  # the deviation map's statistics from every 2nd pixel in each direction
 
 
 def working_copy(img: np.ndarray, max_side: int):
@@ -98,15 +100,19 @@ def region_candidates(img: np.ndarray, *, min_radius_px: float = 8.0):
     sm = cv2.GaussianBlur(work, (0, 0), 1.0)
     bg, _ = fit_background(sm)
     ares = np.abs(sm - bg)
+    # Order statistics from every STAT_STRIDE-th pixel in each direction (smoothed images: the scatter
+    # and the threshold do not need every pixel, and full-size partitions cost ~25 ms per image).
+    sub = ares[::STAT_STRIDE, ::STAT_STRIDE]
     # Scatter of the smoothed image about the background (on pixels near the background level).
-    mad = np.median(ares)
-    core = ares < 3 * (1.4826 * mad + 1e-12)
-    sig = 1.4826 * np.median(ares[core]) if core.sum() > 100 else 1.4826 * mad
-    lo, hi = np.percentile(work, [0.1, 99.9])  # one partition for both
+    mad = np.median(sub)
+    core = sub < 3 * (1.4826 * mad + 1e-12)
+    sig = 1.4826 * np.median(sub[core]) if core.sum() > 100 else 1.4826 * mad
+    lo, hi = np.percentile(work[::STAT_STRIDE, ::STAT_STRIDE], [0.1, 99.9])  # one partition for both
     span = float(hi - lo)
     sig = max(sig, 1e-4 * span, 1e-12)
     D = ares / sig
-    t = max(4.0, 0.5 * _otsu(np.clip(D, 0, np.percentile(D, 99.9))))
+    Ds = sub / sig
+    t = max(4.0, 0.5 * _otsu(np.clip(Ds, 0, np.percentile(Ds, 99.9))))
     mask = (D > t).astype(np.uint8)
     k = max(3, int(round(min(H, W) / 200)) | 1)
     mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
@@ -148,23 +154,15 @@ def region_candidates(img: np.ndarray, *, min_radius_px: float = 8.0):
         cands.append(((fit.x + 0.5) / s - 0.5, (fit.y + 0.5) / s - 0.5, fit.r / s, touches))
     return cands
 
-def _sample(img, xs, ys):
-    import cv2
-
-    return cv2.remap(img, xs.astype(np.float32), ys.astype(np.float32), cv2.INTER_LINEAR,
-                     borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
-
 
 def ray_profiles(img, cand, others, radii, n_rays, step):
     """Intensity along n_rays rays from the candidate's centre at ``radii`` (image smoothed at the
     sampling step so that the profile is free of aliasing): (azimuths, profile, bad), bad where a ray
     leaves the frame or crosses a neighbour's disc (grown by 3 %: not this capsule's edge)."""
-    import cv2
-
     phi = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
     xs = cand.x + np.cos(phi)[:, None] * radii[None, :]
     ys = cand.y - np.sin(phi)[:, None] * radii[None, :]
-    prof = _sample(cv2.GaussianBlur(img, (0, 0), max(0.8, step)), xs, ys)
+    prof = sample_blurred(img, xs, ys, max(0.8, step))
     bad = ~np.isfinite(prof)
     for o in others:
         bad |= (xs - o.x) ** 2 + (ys - o.y) ** 2 < (1.03 * o.r) ** 2

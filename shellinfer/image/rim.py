@@ -21,9 +21,11 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .fitting import FourierCurve, fit_fourier
+from .sampling import sample_blurred
 
 log = logging.getLogger(__name__)
 
@@ -69,15 +71,11 @@ def fourier_order(r: np.ndarray) -> int:
 
 def polar_map(img, cx, cy, r_lo, r_hi, n_r, n_phi=N_PHI, blur=0.0):
     """img sampled at (cx + r cos phi, cy - r sin phi): array (n_phi, n_r), NaN outside the image."""
-    import cv2
-
-    src = cv2.GaussianBlur(img, (0, 0), blur) if blur > 0.3 else img
     phi = np.linspace(0, 2 * np.pi, n_phi, endpoint=False)
     r = np.linspace(r_lo, r_hi, n_r)
     xs = (cx + np.cos(phi)[:, None] * r[None, :]).astype(np.float32)
     ys = (cy - np.sin(phi)[:, None] * r[None, :]).astype(np.float32)
-    P = cv2.remap(src, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
-    return phi, r, P
+    return phi, r, sample_blurred(img, xs, ys, blur)
 
 
 def sphere_profile(P: np.ndarray, rho: np.ndarray, knot_spacing: float = 0.0) -> np.ndarray:
@@ -164,7 +162,7 @@ def feature_map(P: np.ndarray, lo: int = 0, hi: int | None = None, *, raw: np.nd
         d1 = np.abs(gaussian_filter1d(Pa, s, axis=1, order=1, mode="nearest")) * s
         d2 = np.abs(gaussian_filter1d(Pa, s, axis=1, order=2, mode="nearest")) * s * s
         F = np.maximum(F, np.maximum(d1, 1.2 * d2))
-    F = F - gaussian_filter1d(F, 8.0, axis=1, mode="nearest")
+    F = F - smooth_radial(F, 8.0)
     F[~valid] = 0.0
     S = np.full(F.shape, NARROW_SCALES[0])
     # Robust scale on the searched columns (>= lo) only: the context columns are not searched. It is
@@ -182,7 +180,7 @@ def feature_map(P: np.ndarray, lo: int = 0, hi: int | None = None, *, raw: np.nd
         def ridge(s):
             G = -polarity * gaussian_filter1d(Ra, s, axis=1, order=2, mode="nearest", truncate=3.0) * s * s
             # The high-pass only removes a slow trend: a short kernel tail is enough (and much cheaper).
-            return (G - gaussian_filter1d(G, 4.0 * s, axis=1, mode="nearest", truncate=2.0)) / sig
+            return (G - smooth_radial(G, 4.0 * s, truncate=2.0)) / sig
 
         # Scale selection (Lindeberg 1998): the scale-normalised ridge response of a line of width w
         # peaks at s ~ sqrt(2) w, so a broad scale describes the feature only where it beats the same
@@ -197,6 +195,29 @@ def feature_map(P: np.ndarray, lo: int = 0, hi: int | None = None, *, raw: np.nd
             S = np.where(win, s, S)
     Z[~valid] = 0.0
     return Z, S
+
+
+FFT_RADIUS_MIN = 24  # bins: Gaussian kernels reaching further than this are applied by FFT
+
+
+def smooth_radial(A: np.ndarray, sigma: float, truncate: float = 4.0) -> np.ndarray:
+    """gaussian_filter1d(A, sigma, axis=1, mode="nearest", truncate=truncate), by FFT for long kernels
+    (the broad ridges' trend at 4 s reaches ~100 bins: ~10 ms direct per map; same kernel and edge
+    padding, equal to rounding, ~1e-15 relative)."""
+    from scipy import fft
+    from scipy.ndimage import gaussian_filter1d
+
+    rad = int(truncate * float(sigma) + 0.5)  # scipy's kernel radius
+    if rad < FFT_RADIUS_MIN:
+        return gaussian_filter1d(A, sigma, axis=1, mode="nearest", truncate=truncate)
+    x = np.arange(-rad, rad + 1)
+    w = np.exp(-0.5 / (sigma * sigma) * x * x)
+    w /= w.sum()
+    n = A.shape[1]
+    L = fft.next_fast_len(n + 4 * rad, real=True)
+    Ap = np.pad(A, ((0, 0), (rad, rad)), mode="edge")
+    out = fft.irfft(fft.rfft(Ap, L, axis=1) * fft.rfft(w, L)[None, :], L, axis=1)
+    return out[:, 2 * rad:2 * rad + n]
 
 
 def _near_crest(Ra, s, polarity, drop):
@@ -244,43 +265,55 @@ def best_path(Z: np.ndarray, kmax: int, penalty: float = 0.3):
     """Closed path maximising sum Z[i, r_i] - penalty sum |r_{i+1} - r_i|, |r_{i+1} - r_i| <= kmax.
 
     Closure is approximated by running over 1.5 turns and keeping the middle turn.
-    Z is one map (n_phi, n_r) or a stack (B, n_phi, n_r) searched together (one pass of the recursion
-    for all of them: the per-step cost is Python overhead, not arithmetic).
+    Z is one map (n_phi, n_r) or a stack (B, n_phi, n_r) searched independently (the map and its nulls).
     Returns (path bins (n_phi,), mean Z along it), or arrays (B, n_phi) and (B,) for a stack.
     """
-    from numpy.lib.stride_tricks import sliding_window_view
-
     single = Z.ndim == 2
-    Zb = Z[None] if single else Z
+    Zb = np.ascontiguousarray(Z[None] if single else Z, dtype=np.float64)
     B, n, m = Zb.shape
     q = n // 4
-    order = np.concatenate([np.arange(n - q, n), np.arange(n), np.arange(q)])
-    shifts = np.arange(-kmax, kmax + 1)
-    cost = penalty * np.abs(shifts)
-    ib = np.arange(B)[:, None]
-    im = np.arange(m)[None, :]
-    back = np.empty((len(order), B, m), np.int16)
-    back[0] = 0
-    # Padded score row: window d of column j is S[j + shifts[d]] (-inf outside), as np.stack of the
-    # shifted copies did; argmax over the last axis keeps the first best shift, as before.
-    Sp = np.full((B, m + 2 * kmax), -np.inf)
-    Sp[:, kmax:kmax + m] = Zb[:, order[0]]
-    win = sliding_window_view(Sp, 2 * kmax + 1, axis=1)  # (B, m, 2 kmax + 1), a view on Sp
-    for t in range(1, len(order)):
-        cand = win - cost
-        j = np.argmax(cand, axis=2)
-        back[t] = shifts[j]
-        Sp[:, kmax:kmax + m] = cand[ib, im, j] + Zb[:, order[t]]
-    S = Sp[:, kmax:kmax + m]
-    path = np.empty((B, len(order)), int)
-    path[:, -1] = np.argmax(S, axis=1)
-    for t in range(len(order) - 1, 0, -1):
-        path[:, t - 1] = path[:, t] + back[t, ib[:, 0], path[:, t]]
+    order = np.concatenate([np.arange(n - q, n), np.arange(n), np.arange(q)]).astype(np.int64)
+    cost = penalty * np.abs(np.arange(-kmax, kmax + 1)).astype(np.float64)
+    path = np.empty((B, len(order)), np.int64)
+    for k in range(B):
+        _dp_path(Zb[k], order, int(kmax), cost, path[k])
     mid = path[:, q:q + n]
+    ib = np.arange(B)[:, None]
     score = np.mean(Zb[ib, np.arange(n)[None, :], mid], axis=1)
     if single:
         return mid[0], float(score[0])
     return mid, score
+
+
+@numba.njit(cache=True, nogil=True)
+def _dp_path(Z, order, kmax, cost, path):
+    """The recursion of best_path on one map: S_t[j] = max_d (S_{t-1}[j + d] - cost[d]) + Z[order[t], j]
+    over |d| <= kmax inside the band, the first best d on ties (in order d = -kmax..kmax); then the
+    backtrack from the last row's first maximum into ``path``."""
+    n_t, m = len(order), Z.shape[1]
+    back = np.zeros((n_t, m), np.int16)
+    S = Z[order[0]].copy()
+    T = np.empty(m)
+    for t in range(1, n_t):
+        row = Z[order[t]]
+        for j in range(m):
+            best = -np.inf
+            bd = 0
+            for d in range(max(-kmax, -j), min(kmax, m - 1 - j) + 1):
+                v = S[j + d] - cost[d + kmax]
+                if v > best:
+                    best = v
+                    bd = d
+            T[j] = best + row[j]
+            back[t, j] = bd
+        S, T = T, S
+    jb = 0
+    for j in range(1, m):
+        if S[j] > S[jb]:
+            jb = j
+    path[n_t - 1] = jb
+    for t in range(n_t - 1, 0, -1):
+        path[t - 1] = path[t] + back[t, path[t]]
 
 
 def _prominence(Z, path, half=6):

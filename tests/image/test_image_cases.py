@@ -28,9 +28,9 @@ XFAIL = {
 
 def _measure_with_true_outline(name, monkeypatch):
     caps = TRUTH[name]["capsules"]
-    monkeypatch.setattr(measure, "find_candidates", lambda img: (
+    monkeypatch.setattr(measure, "find_candidates", lambda img, **kw: (
         [Candidate(c["cx"], c["cy"], c["radius_px"], i, False) for i, c in enumerate(caps)], None, None))
-    monkeypatch.setattr(measure, "refine_outline", lambda img, cand, others: CircleFit(
+    monkeypatch.setattr(measure, "refine_outline", lambda img, cand, others, **kw: CircleFit(
         cand.x, cand.y, cand.r, 0.1, 0.1, 0.2, 1.0, np.ones(8, bool)))
     (m,) = measure.measure_image(CASES / name)
     return caps[0], m
