@@ -49,6 +49,7 @@ def child(args):
     s, tr = res.summary, res.trajectory
     c = s["counters"]
     per = tr["wall_seconds"].diff().fillna(tr["wall_seconds"].iloc[0])
+    kry = _checkpoint_counters(out)
     top = per.sort_values(ascending=False).index[:3]
     print(json.dumps(dict(
         code=str(Path(newton.__file__).parent), vertices=s["vertices"], equilibria=s["steps"],
@@ -56,11 +57,25 @@ def child(args):
         wall_s=wall, run_wall_s=s["wall_seconds"], newton_iterations=c["newton_iterations"],
         factorizations=c["factorizations"], analyses=c.get("analyses"), gradient_checks=c.get("gradient_checks"),
         factor_s=c["factor_seconds"], derivatives_s=c["derivative_seconds"], escapes=c["escapes"],
+        krylov_steps=kry.get("krylov_solves"), krylov_iterations=kry.get("krylov_iterations"),
+        krylov_fallbacks=kry.get("krylov_fallbacks"), krylov_s=kry.get("krylov_seconds"),
         peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         buckle1_dv_over_v=s["buckle1_dv_over_v"], buckle1_pressure_over_landau=s["buckle1_pressure_over_landau"],
         buckle1_theory=s["theory"]["buckle1_dv_over_v"], buckle2_dv_over_v=s["buckle2_dv_over_v"],
         folds_deflated=s["folds_deflated"], trajectory=str(out / "trajectory.csv"),
         slowest=[f"dV/V {tr.dv_over_v[i]:.4f}: {per[i]:.1f} s, {int(tr.newton_iterations[i])} its" for i in top])))
+
+
+def _checkpoint_counters(out: Path) -> dict:
+    """The work counters as the run's final checkpoint holds them (all of linalg.WorkCounters; the
+    summary lists only some): empty when there is none."""
+    import numpy as np
+
+    try:
+        with np.load(out / "checkpoint.npz") as z:
+            return json.loads(np.asarray(z["meta"], dtype=np.uint8).tobytes().decode())["counters"]
+    except (OSError, KeyError, ValueError):
+        return {}
 
 
 def run_one(python, args, out):
@@ -82,22 +97,26 @@ def agreement(new: dict, old: dict) -> dict:
 
     a, b = pd.read_csv(new["trajectory"]), pd.read_csv(old["trajectory"])
     n = min(len(a), len(b))
-    rel = lambda col: float(np.max(np.abs(a[col][:n] - b[col][:n]) / np.abs(b[col][:n])))  # noqa: E731
+    def rel(col):  # over the rows where the old value is not zero to rounding (the undeformed sphere)
+        x, y = a[col][:n].to_numpy(), b[col][:n].to_numpy()
+        keep = np.abs(y) > 1e-9 * np.abs(y).max()
+        return float(np.max(np.abs(x[keep] - y[keep]) / np.abs(y[keep])))
+
     return dict(same_equilibria=len(a) == len(b), same_states=bool((a.state[:n] == b.state[:n]).all()),
-                same_w=bool((a.folds[:n] == b.folds[:n]).all()),
+                same_w=bool((a.folds[:n] == b.folds[:n]).all()), same_stable=bool((a.stable[:n] == b.stable[:n]).all()),
                 same_iterations=bool((a.newton_iterations[:n] == b.newton_iterations[:n]).all()),
                 pressure_max_rel_diff=rel("pressure_over_landau"), energy_max_rel_diff=rel("energy_total"))
 
 
 ROWS = ("wall_s", "equilibria", "newton_iterations", "factorizations", "analyses", "gradient_checks", "factor_s",
-        "derivatives_s", "other_s", "peak_rss_mb", "buckle1_dv_over_v", "buckle1_pressure_over_landau",
+        "derivatives_s", "krylov_steps", "krylov_iterations", "krylov_fallbacks", "krylov_s", "other_s", "peak_rss_mb", "buckle1_dv_over_v", "buckle1_pressure_over_landau",
         "buckle2_dv_over_v", "folds_deflated", "dv_reached", "stop_reason")
 
 
 def show(runs):
     """One table: a column per run."""
     for r in runs:
-        r["other_s"] = r["wall_s"] - r["factor_s"] - r["derivatives_s"]
+        r["other_s"] = r["wall_s"] - r["factor_s"] - r["derivatives_s"] - (r.get("krylov_s") or 0.0)
     names = [f"{r['label']}#{r['round']}" for r in runs]
     print(f"{'':>30}  " + "  ".join(f"{n:>14}" for n in names))
     for key in ROWS:

@@ -125,6 +125,12 @@ class WorkCounters:
     factorizations: int = 0
     analyses: int = 0
     factor_seconds: float = 0.0
+    # Newton steps solved by GMRES on an earlier factorisation (krylov.py): solves, their
+    # preconditioner applications, those that fell back to a fresh factorisation, their time.
+    krylov_solves: int = 0
+    krylov_iterations: int = 0
+    krylov_fallbacks: int = 0
+    krylov_seconds: float = 0.0
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -218,9 +224,9 @@ class KKTSolver:
                 self._pardiso_factor(K)
                 n_neg = int(self._pardiso.iparm[22])
                 self._current += 1
-                fid = self._current
+                held = [self._current]  # id of this factorisation while PARDISO holds it
 
-                def solve(b, _K=K, _fid=[fid]):
+                def solve(b, _K=K, _fid=held, refine=True):
                     if self._current != _fid[0]:  # PARDISO holds another matrix's factors now
                         t1 = time.perf_counter()
                         self.counters.factorizations += 1
@@ -234,8 +240,20 @@ class KKTSolver:
                         if not self._raw:  # pragma: no cover
                             return ps.solve(_K, b)
                         ps.set_phase(33)
-                        return ps._call_pardiso(_K, np.asfortranarray(np.asarray(b, dtype=np.float64)))
+                        if refine:
+                            return ps._call_pardiso(_K, np.asfortranarray(np.asarray(b, dtype=np.float64)))
+                        steps = int(ps.iparm[7])
+                        ps.iparm[7] = 0
+                        try:
+                            return ps._call_pardiso(_K, np.asfortranarray(np.asarray(b, dtype=np.float64)))
+                        finally:
+                            ps.iparm[7] = steps
 
+                # As a preconditioner of another matrix (krylov.py): no iterative refinement, which
+                # would only refine towards this matrix's solution.
+                solve.precondition = lambda b: solve(b, refine=False)
+                # Whether PARDISO still holds this factorisation (else a solve refactorises first).
+                solve.is_current = lambda: self._current == held[0]
                 return solve, n_neg
             from scipy.sparse.linalg import splu
 

@@ -55,6 +55,7 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
+from . import krylov
 from .linalg import BorderedPattern, KKTSolver, WorkCounters, lowest_projected_eigenpair
 from .mesh import axis_frame, gauge_dofs, hinge_angles
 from .model import ShellModel
@@ -119,6 +120,16 @@ class NewtonSettings:
     escape_amplitudes: tuple = (0.03, 0.1, 0.3, 1.0, 3.0)
     # Gauss-Newton iterations of the projection onto the constraints.
     project_iterations: int = 3
+    # Factorisation reuse (krylov.py; module doc): away from the local regime (residual >=
+    # local_residual), off the spherical branch, on an iterate whose last inertia read was stable,
+    # the Newton system is first solved by GMRES preconditioned by the last unshifted stable
+    # factorisation (the last equilibrium's or an earlier iterate's), to a relative residual
+    # krylov_rtol in at most krylov_max_iter preconditioner applications; one factorisation serves
+    # at most krylov_max_reuse such steps. PARDISO only (the inertia is needed).
+    krylov: bool = True
+    krylov_rtol: float = 1e-2
+    krylov_max_iter: int = 10
+    krylov_max_reuse: int = 4
 
 
 @dataclass(frozen=True)
@@ -246,6 +257,9 @@ class _Progress:
     flat: int = 0                 # consecutive iterations with a pair of faces folded flat
     n_neg: int | None = None      # last inertia read
     lin: _Linearisation | None = None  # last linearisation (for an unconverged report)
+    # (solve, uses): the last unshifted factorisation with stable inertia, as the preconditioner of
+    # the Krylov steps (krylov.py), and how many steps it has served. None: a factorisation is due.
+    reuse: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -525,7 +539,8 @@ def find_equilibrium(solver: NewtonSolver, x: np.ndarray, v_target: float, conti
     s = solver.settings
     max_iter = s.max_iter if max_iter is None else max_iter
     cons = solver.constraints(v_target, continuation.hold)
-    p = _Progress(x=x, trust=s.max_step_edges, mu_pd=continuation.mu_pd, eigvec=continuation.eigvec)
+    p = _Progress(x=x, trust=s.max_step_edges, mu_pd=continuation.mu_pd, eigvec=continuation.eigvec,
+                  reuse=_reusable(solver, continuation.predictor, cons.k))
     for it in range(1, max_iter + 1):
         solver.check_stop()
         out = _iteration(solver, p, cons, rng, it, stop_on_saddle)
@@ -563,13 +578,18 @@ def _iteration(solver: NewtonSolver, p: _Progress, cons: Constraints, rng, it: i
         p = _count_flat(solver, p)
         if p.flat >= s.flat_fold_iterations:
             return _End(p)
+    converged = solver.converged(lin)
+    if p.reuse is not None and lin.res >= s.local_residual and not stop_on_saddle and not p.damped:
+        q = _krylov_step(solver, p, lin, cons, it)
+        if q is not None:
+            return q
+        p = replace(p, reuse=None)
     if p.damped and p.damped % s.recheck_every and lin.res > s.local_residual and p.mu_pd:
         q = _shifted_shortcut(solver, p, lin, cons, it)
         if q is not None:
             return q
     solve, n_neg = solver.inertia(lin)
-    p = replace(p, n_neg=n_neg)
-    converged = solver.converged(lin)
+    p = replace(p, n_neg=n_neg, reuse=(solve, 0) if s.krylov and n_neg == lin.k else None)
     if n_neg is None and converged:
         # No inertia from the fallback: probe the lowest tangent-space eigenvalue.
         w, _, mu_pd, eigvec = solver.lowest_tangent_mode(lin, rng, p.mu_pd, p.eigvec)
@@ -605,6 +625,50 @@ def _gradient_first(solver: NewtonSolver, p: _Progress, cons: Constraints, it: i
         return None
     return _End(p, _equilibrium(p, lin, True, n_neg_b == lin.k, n_neg_b, it - 1),
                 Predictor(p.x, x_b, cons.v_target, lin.k, solve_b))
+
+
+def _reusable(solver: NewtonSolver, predictor: Predictor | None, k: int) -> tuple | None:
+    """The last equilibrium's factorisation as the first preconditioner of a solve (Krylov steps),
+    when it is for the same constraint set and PARDISO still holds it."""
+    if not solver.settings.krylov or predictor is None or predictor.solve is None or predictor.k != k:
+        return None
+    return (predictor.solve, 0) if getattr(predictor.solve, "is_current", lambda: False)() else None
+
+
+def _krylov_step(solver: NewtonSolver, p: _Progress, lin: _Linearisation, cons: Constraints,
+                 it: int) -> _Progress | None:
+    """The Newton step of a stable iterate by GMRES on the bordered system at x, preconditioned by
+    an earlier factorisation (``p.reuse``; krylov.py), taken as ``_descend`` takes a stable
+    iterate's step (full and unchecked in the local regime when short, else backtracked). None
+    (a fresh factorisation follows in this iteration): the factorisation has served
+    krylov_max_reuse steps or PARDISO no longer holds it, GMRES did not reach krylov_rtol within
+    krylov_max_iter, or the line search found no descent."""
+    s, c = solver.settings, solver.counters
+    solve, uses = p.reuse
+    if uses >= s.krylov_max_reuse or not getattr(solve, "is_current", lambda: False)():
+        return None
+    t0 = time.perf_counter()
+    K = solver.kkt_for(lin.k).pattern.assemble_upper(lin.a_data, lin.G, 0.0)
+    out = krylov.gmres(krylov.symmetric_matvec(K), solve.precondition, np.concatenate([-lin.r, -lin.c]),
+                       s.krylov_rtol, s.krylov_max_iter)
+    c.krylov_solves += 1
+    c.krylov_iterations += out.iterations
+    c.krylov_seconds += time.perf_counter() - t0
+    d = out.x[:solver.model.n_dof].reshape(p.x.shape)
+    if not out.converged or not np.all(np.isfinite(d)):
+        log.debug("it %d res %.2e krylov: %d iterations, residual %.2e: refactorise", it, lin.res, out.iterations,
+                  out.rel_residual)
+        c.krylov_fallbacks += 1
+        return None
+    reuse = (solve, uses + 1)
+    d_max = np.linalg.norm(d, axis=1).max()
+    x_new, _, ok = solver._damped_step(p.x, d, cons, s.stable_step_edges)
+    log.debug("it %d res %.2e krylov %d its, step %.3g edges, ok %s", it, lin.res, out.iterations,
+              d_max / solver.h, ok)
+    if not ok:
+        c.krylov_fallbacks += 1
+        return None
+    return replace(p, x=x_new, reuse=reuse, reshifted=False)
 
 
 def _count_flat(solver: NewtonSolver, p: _Progress) -> _Progress:
