@@ -22,8 +22,16 @@ undone by the caller). Numpy only. Method:
 - a maximum is a corner with probability Phi((p_i - t) / (sqrt(2) sigma)), t = max(NOISE_FACTOR sigma,
   MIN_PROMINENCE r_mean) (sqrt(2): a prominence is a difference of two noisy radii); the count is the
   sum of these independent Bernoulli variables (a Poisson-binomial distribution), from which come W
-  (the most probable count >= FOLDS_MIN), its sd and P(polygonal) = P(count >= FOLDS_MIN). Fewer than
-  three corners is not a polygon (one: an off-centre or lopsided rim; two: an oval).
+  (the most probable count >= FOLDS_MIN) and its sd;
+- whether the rim is a polygon at all is a question of shape, not of evidence: a resolved rim can be
+  measurably but invisibly non-circular (a 10,242-vertex rim with 0.6-0.8 % modes m = 2, 3, 5 has
+  three corners 2-3 % high, 7 sigma, and is round to the eye). The paper's second buckling is where
+  "the rim presents convex zones under axial observation" (Quilliet 2012, sec. 4.1): a rim
+  r = 1 + a cos(W phi) loses convexity at a (W^2 - 1) = 1, its corners then 2 / (W^2 - 1) above its
+  saddles. A corner is *visible* with probability Phi((p_i - t_W) / (sqrt(2) sigma)), t_W = max(t,
+  VISIBLE_FRACTION 2 / (W^2 - 1) g_W r_mean) (W: the most probable count; g_W: the smoothing's
+  attenuation of mode W), and P(polygonal) = P(>= FOLDS_MIN visible corners). Fewer than three
+  corners is not a polygon (one: an off-centre or lopsided rim; two: an oval).
 
 Limits: a regular W-gon's corners stand (1/cos(pi/W) - 1) r out of its sides, 2.2 % at W = 15: a rim
 sampled coarser than that (2,562-vertex meshes, edge 0.07 R) cannot show W >= ~12; rounded
@@ -51,6 +59,12 @@ NOISE_FACTOR = 3.0
 #: ... and this fraction of the mean rim radius (a 1 % sine amplitude, the image module's floor, is a
 #: 2 % peak-to-saddle height; a regular 15-gon's corners stand 2.2 % out, ~1 % after smoothing).
 MIN_PROMINENCE = 0.005
+#: A polygon is seen when its corners stand VISIBLE_FRACTION of the convexity limit 2 / (W^2 - 1) above
+#: its saddles (module docstring). Measured by eye on the 10,242-vertex deflation at fvk 9330, nu 0.3
+#: (docs/observe.md): round at dV/V 0.255 (corners 3.7, 3.0, 2.4 % high; mode 5 at 1.1 %), a rounded
+#: pentagon at 0.275 (4.8, 4.4, 3.9, 2.2 %; mode 5 at 1.7 %, a (W^2 - 1) = 0.42), clear at 0.295 (0.71).
+#: 0.25 puts 0.275 on the polygonal side; a regular 15-gon's 2.2 % corners stay 6x above it.
+VISIBLE_FRACTION = 0.25
 #: The m = 2 (oval) mode is removed only above this amplitude over the mean radius: a lopsided rim,
 #: one bulge of 10 % over 0.3 rad, has an m = 2 amplitude of ~1 %, whose removal would raise two flank
 #: maxima of its own; a rim seen 45 deg off its axis has 17 %.
@@ -64,13 +78,14 @@ class RimCorners:
     folds: int                  # W: the most probable count >= FOLDS_MIN, 0 when P(polygonal) < 1/2
     folds_candidate: int        # the most probable count >= FOLDS_MIN whatever P(polygonal)
     folds_sd: float             # sd of the count given count >= FOLDS_MIN
-    p_polygonal: float          # P(count >= FOLDS_MIN)
+    p_polygonal: float          # P(>= FOLDS_MIN visible corners): the rim is a polygon
     count_probabilities: tuple  # P(count = k), k = 0, 1, ..., number of maxima
     corner_azimuths: tuple      # azimuths (rad, about the re-centred curve) of maxima with P > 1/2
     corner_probabilities: tuple  # P(corner) of every maximum, in azimuth order
     prominences: tuple          # prominence of every maximum, over the mean radius
     noise: float                # sampling noise sd of the radius, over the mean radius
     threshold: float            # prominence a corner must exceed, over the mean radius
+    visible_threshold: float    # prominence a corner must exceed to make a polygon, over the mean radius
     mean_radius: float          # in the input's units
     centre_shift: tuple         # (dx, dy) of the fitted centre from the input's origin, input units
 
@@ -175,6 +190,14 @@ def _periodic_maxima_prominence(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (peaks + start) % n, prom
 
 
+def _visible_prominence(folds: int) -> float:
+    """VISIBLE_FRACTION of the convexity limit of a W-fold rim, 2 / (W^2 - 1) (r = 1 + a cos(W phi) is
+    convex for a (W^2 - 1) < 1; its peak-to-saddle height is 2 a), times the attenuation of mode W by
+    the Gaussian smoothing the prominences are measured after (over the mean radius)."""
+    width = SMOOTH_FRACTION * 2 * np.pi / FOLDS_MAX  # rad
+    return VISIBLE_FRACTION * 2.0 / (folds**2 - 1) * float(np.exp(-0.5 * (folds * width) ** 2))
+
+
 def _poisson_binomial(p: np.ndarray) -> np.ndarray:
     """P(sum of independent Bernoulli(p_i) = k), k = 0..len(p)."""
     dist = np.array([1.0])
@@ -218,7 +241,6 @@ def count_rim_corners(phi: np.ndarray, r: np.ndarray, *, noise_floor: float = 0.
     dist = _poisson_binomial(p)
     k = np.arange(len(dist))
     poly = k >= FOLDS_MIN
-    p_poly = float(dist[poly].sum())
     if poly.any() and dist[poly].sum() > 0:
         cond = dist[poly] / dist[poly].sum()
         candidate = int(k[poly][np.argmax(cond)])
@@ -226,8 +248,12 @@ def count_rim_corners(phi: np.ndarray, r: np.ndarray, *, noise_floor: float = 0.
         sd = float(np.sqrt(max(((k[poly] - mean) ** 2 * cond).sum(), 0.0)))
     else:
         candidate, sd = 0, 0.0
+    visible = max(threshold, _visible_prominence(candidate) * r_mean) if candidate else threshold
+    q = _normal_cdf((prom - visible) / (np.sqrt(2.0) * sigma + 1e-12 * r_mean))
+    p_poly = float(_poisson_binomial(q)[FOLDS_MIN:].sum())
     return RimCorners(
         folds=candidate if p_poly >= 0.5 else 0, folds_candidate=candidate, folds_sd=sd, p_polygonal=p_poly,
         count_probabilities=tuple(float(v) for v in dist), corner_azimuths=tuple(float(v) for v in grid[idx][p > 0.5]),
         corner_probabilities=tuple(float(v) for v in p), prominences=tuple(float(v) for v in prom / r_mean),
-        noise=sigma / r_mean, threshold=threshold / r_mean, mean_radius=r_mean, centre_shift=(cx, cy))
+        noise=sigma / r_mean, threshold=threshold / r_mean, visible_threshold=visible / r_mean, mean_radius=r_mean,
+        centre_shift=(cx, cy))

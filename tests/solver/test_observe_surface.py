@@ -29,6 +29,31 @@ D_OVER_R_60600 = (12 * (1 - 0.5**2) / 60600) ** 0.5
 EYE_60600 = {"fvk60600_nu0.5_v2562_dv0.150.npz": (0.150, 6), "fvk60600_nu0.5_v2562_dv0.290.npz": (0.290, 7)}
 
 
+# The solver benchmark's deflation (gamma 9330, nu 0.3, 10,242 vertices, seed 0, Koiter bending) around
+# its second buckling (vertices only, faces of build_reference(10242)): by eye (renders along the axis,
+# docs/observe.md) round at dV/V 0.235 and 0.255 (the rim's modes m = 2, 3, 5 at 0.4-1.1 %), a clear
+# pentagon at 0.295. Until the visible-corner criterion (rim_corners.VISIBLE_FRACTION) the observer read
+# 0.235 and 0.255 polygonal W = 3 (three corners 2-4 % high, 7 noise sd): the second buckling at 0.235.
+SECOND_BUCKLING = {"fvk9330_nu0.3_v10242_dv0.235.npz": (0.235, 0), "fvk9330_nu0.3_v10242_dv0.255.npz": (0.255, 0),
+                   "fvk9330_nu0.3_v10242_dv0.295.npz": (0.295, 5)}
+
+
+@pytest.mark.parametrize("name", sorted(SECOND_BUCKLING))
+def test_second_buckling_of_the_benchmark_as_the_eye_sees_it(name):
+    """Round states read axisymmetric (sure of it: p_polygonal < 0.1), the pentagon W = 5, with and
+    without the rest mesh."""
+    dv, eye = SECOND_BUCKLING[name]
+    x = np.load(DATA / name)["vertices"].astype(float)
+    rest = build_reference(len(x))
+    for ob in (observe_surface(x, rest.faces, d_over_r=D_OVER_R, x_rest=rest.x0),
+               observe_surface(x, rest.faces, d_over_r=D_OVER_R)):
+        if eye:
+            assert (ob.state, ob.folds) == ("polygonal", eye) and ob.folds_sd < 0.5 and ob.p_polygonal > 0.9, ob
+        else:
+            assert ob.state == "axisymmetric" and ob.folds == 0 and ob.p_polygonal < 0.1, ob
+        assert ob.dv_over_v == pytest.approx(dv, abs=0.02)
+
+
 def _random_rotation(rng):
     q = rng.standard_normal(4)
     a, b, c, d = q / np.linalg.norm(q)

@@ -73,6 +73,29 @@ def test_no_polygon(shape):
     assert rc.folds == 0 and rc.p_polygonal < 0.5
 
 
+def test_faint_mixed_modes_are_no_polygon():
+    """A finely sampled rim with modes m = 2, 3, 5 of 0.6-0.8 % (the 10,242-vertex benchmark's rim at
+    dV/V 0.235, round to the eye): three maxima stand 2-3 % out, many noise sd, but far below the
+    sharpness of a triangle; not polygonal, and sure of it."""
+    rng = np.random.default_rng(4)
+    phi = np.sort(rng.uniform(-np.pi, np.pi, 150))
+    r = 1 + 0.008 * np.cos(2 * phi + 0.3) + 0.006 * np.cos(3 * phi - 1.0) + 0.007 * np.cos(5 * phi + 2.0)
+    rc = count_rim_corners(phi, r * (1 + 0.001 * rng.standard_normal(len(phi))), noise_floor=0.004)
+    assert rc.folds_candidate >= 3  # there are corners to count ...
+    assert rc.folds == 0 and rc.p_polygonal < 0.05  # ... but no polygon to see
+
+
+@pytest.mark.parametrize("W", [3, 5, 9])
+def test_sine_rim_is_a_polygon_from_a_quarter_of_the_convexity_limit(W):
+    """r = 1 + a cos(W phi): not polygonal at a (W^2 - 1) = 0.12, polygonal W at 0.5 (the rim loses
+    convexity at 1, Quilliet 2012 sec. 4.1); the visible threshold is VISIBLE_FRACTION = 0.25 of it."""
+    phi = np.linspace(-np.pi, np.pi, 240, endpoint=False)
+    faint = count_rim_corners(phi, 1 + 0.12 / (W**2 - 1) * np.cos(W * phi), noise_floor=0.001)
+    clear = count_rim_corners(phi, 1 + 0.5 / (W**2 - 1) * np.cos(W * phi), noise_floor=0.001)
+    assert faint.folds == 0 and faint.p_polygonal < 0.1
+    assert clear.folds == W and clear.p_polygonal > 0.9
+
+
 def test_too_coarse_a_rim_says_so():
     """12 corners sampled 48 times (4 samples per side) with 0.5 % noise: the count is not
     trustworthy, and the sd must say so (not '+-0.0')."""
