@@ -1,6 +1,7 @@
 """The deflation's state as one value (solver/state.py): advance, checkpoint files of the format
 written before it, and the change of positions a mesh refinement will make (with_positions)."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +51,9 @@ def test_state_round_trips_through_a_file_with_its_continuation_dropped(tmp_path
     assert back.continuation is None and back.stop_reason is None
     np.testing.assert_array_equal(back.hold_axis, st.hold_axis)
     np.testing.assert_array_equal(back.x_prev, st.x_prev)
-    assert back.records == st.records and back.rng_state == st.rng_state and back.step == st.step
+    # NaN-aware: records of files older than a field hold its NaN default (records.py).
+    np.testing.assert_equal([dataclasses.asdict(r) for r in back.records], [dataclasses.asdict(r) for r in st.records])
+    assert back.rng_state == st.rng_state and back.step == st.step
 
 
 @pytest.fixture(scope="module")
