@@ -3,7 +3,8 @@
 Each mesh (a solver PLY, or an npz with ``vertices`` and optionally ``faces``; icosphere faces are
 rebuilt from the vertex count when absent) is drawn three ways, orthographic, painter's order:
 1. along the observed dimple axis, faces coloured by their mean curvature (white the sphere's
-   2/R, blue less: the inverted cap, red more: the rim's ridge) under Lambert shading: the concave inverted cap's tips are the s-cones;
+   2/R, blue less: the inverted cap, red more: the rim's ridge) under Lambert shading: the
+   concave inverted cap's tips are the s-cones;
 2. along the axis, grey, light 50 deg off the axis (what a reflected-light micrograph shows);
 3. 40 deg off the axis, grey.
 With ``--label`` the observer's reading (state, W, folds_sd, p_polygonal) is written in the title

@@ -14,8 +14,10 @@ Pure functions of the current positions and the mesh. Method (docs/observe.md):
   by solver/rim_corners.py (the definition the image module shares) on the depression's outline
   seen along the axis: the level sets of the mean curvature between the concave inverted cap and
   the convex rim (the concave region's tips are the s-cones), radius rho / ((R + z) / 2R)^(1/2) per azimuth.
-  ``polygonal`` when P(>= 3 corners) >= 1/2 (a polygon; two corners are an oval, one a lopsided
-  rim), with folds_sd and p_polygonal from the corners' prominences against the outline's noise.
+  ``polygonal`` when P(>= 3 visible corners) >= 1/2 (a polygon; two corners are an oval, one a
+  lopsided rim; visible: sharp enough to be seen, a quarter of the prominence at which the rim
+  loses convexity, rim_corners.VISIBLE_FRACTION), with folds_sd and p_polygonal from the corners'
+  prominences against the outline's noise.
   The paper's second criterion, convex zones of the rim seen face-on, is recorded as
   ``rim_convexity`` = a_W W^2 / r_rim (a_W: the rim's mode-W amplitude in the meridian plane).
   Without face curvatures the outline is the level set of the inward displacement instead.
@@ -65,7 +67,7 @@ class ShapeObservation:
     axis: tuple
     sphere_radius: float
     folds_sd: float = 0.0           # sd of W given polygonal (rim_corners: from the corners' evidence)
-    p_polygonal: float = 0.0        # P(the rim has >= 3 corners)
+    p_polygonal: float = 0.0        # P(the rim has >= 3 visible corners: a polygon)
     corner_azimuths: tuple = ()     # azimuths of the s-cones about the axis frame (mesh.axis_frame), rad
 
 
@@ -97,9 +99,9 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
     gamma = 1.49e4 misread from dV/V 0.72). With ``x_rest`` the criterion is material: a vertex
     is depressed when it has moved inward along its rest normal n0 by more than delta relative to
     the outer sphere, (x - c - R Q n0) . Q n0 < -delta (Q: the outer part's rigid rotation); the
-    mirrored point's inward motion is 2 s z, large at any depth. The outer sphere (c, R) is fitted to the non-depressed vertices (seeded
-    by the least displaced 40 %); tangential sliding of the material changes the test only at
-    second order."""
+    mirrored point's inward motion is 2 s z, large at any depth. The outer sphere (c, R) is fitted
+    to the non-depressed vertices (seeded by the least displaced 40 %); tangential sliding of the
+    material changes the test only at second order."""
     n = len(x)
     if x_rest is not None:
         n0 = x_rest - x_rest.mean(0)

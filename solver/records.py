@@ -48,7 +48,7 @@ class EquilibriumRecord:
     folded_edges: int = -1
     # W's uncertainty from the rim's evidence (observe.ShapeObservation, rim_corners.count_rim_corners;
     # NaN in records written before these fields, and where the deflation loop does not fill them):
-    # the sd of the corner count given a polygon, and P(the rim has >= 3 corners). A state read
+    # the sd of the corner count given a polygon, and P(the rim has >= 3 visible corners). A state read
     # ``polygonal`` with p_polygonal near 1/2, or W with folds_sd near 1, is a doubtful reading.
     folds_sd: float = float("nan")
     p_polygonal: float = float("nan")
