@@ -411,3 +411,15 @@ def test_simulate_with_refinement_records_and_exports_the_final_mesh(tmp_path):
         ply = trimesh.load(path, process=False)
         assert len(ply.vertices) == mesh["vertices"] and len(ply.faces) == mesh["faces"]
     assert res.trajectory["event"].str.startswith("refined").sum() == 1
+
+
+def test_cli_refine_options_are_checked_in_one_line(tmp_path, capsys):
+    from shellinfer.cli import main
+
+    base = ["simulate", "--fvk", "800", "--poisson", "0.3", "--vertices", "42", "--out", str(tmp_path)]
+    for extra, message in ((["--refine-max-levels", "2"], "need --refine"),
+                           (["--refine", "dimple", "--fold-probes", "0.3"], "cannot be combined"),
+                           (["--refine", "hinge", "--refine-max-levels", "0"], "--refine: max_levels")):
+        assert main(base + extra) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
