@@ -178,7 +178,7 @@ def feature_map(P: np.ndarray, lo: int = 0, hi: int | None = None, *, raw: np.nd
         Ra = gaussian_filter1d(_fill(raw), 3.0, axis=0, mode="wrap")
 
         def ridge(s):
-            G = -polarity * gaussian_filter1d(Ra, s, axis=1, order=2, mode="nearest", truncate=3.0) * s * s
+            G = -polarity * smooth_radial(Ra, s, truncate=3.0, order=2) * s * s
             # The high-pass only removes a slow trend: a short kernel tail is enough (and much cheaper).
             return (G - smooth_radial(G, 4.0 * s, truncate=2.0)) / sig
 
@@ -197,22 +197,24 @@ def feature_map(P: np.ndarray, lo: int = 0, hi: int | None = None, *, raw: np.nd
     return Z, S
 
 
-FFT_RADIUS_MIN = 24  # bins: Gaussian kernels reaching further than this are applied by FFT
+FFT_RADIUS_MIN = 40  # bins: Gaussian kernels reaching this far or further are applied by FFT
 
 
-def smooth_radial(A: np.ndarray, sigma: float, truncate: float = 4.0) -> np.ndarray:
-    """gaussian_filter1d(A, sigma, axis=1, mode="nearest", truncate=truncate), by FFT for long kernels
-    (the broad ridges' trend at 4 s reaches ~100 bins: ~10 ms direct per map; same kernel and edge
-    padding, equal to rounding, ~1e-15 relative)."""
+def smooth_radial(A: np.ndarray, sigma: float, truncate: float = 4.0, order: int = 0) -> np.ndarray:
+    """gaussian_filter1d(A, sigma, axis=1, order=order, mode="nearest", truncate=truncate) for order 0 or
+    2 (even kernels), by FFT for long kernels (the broad ridges' trend at 4 s reaches ~100 bins: ~10 ms
+    direct per map; same kernel and edge padding, equal to rounding, ~1e-15 relative)."""
     from scipy import fft
     from scipy.ndimage import gaussian_filter1d
 
     rad = int(truncate * float(sigma) + 0.5)  # scipy's kernel radius
-    if rad < FFT_RADIUS_MIN:
-        return gaussian_filter1d(A, sigma, axis=1, mode="nearest", truncate=truncate)
+    if rad < FFT_RADIUS_MIN or order not in (0, 2):
+        return gaussian_filter1d(A, sigma, axis=1, order=order, mode="nearest", truncate=truncate)
     x = np.arange(-rad, rad + 1)
     w = np.exp(-0.5 / (sigma * sigma) * x * x)
     w /= w.sum()
+    if order == 2:
+        w = w * (x * x / sigma ** 4 - 1.0 / sigma ** 2)  # d^2/dx^2 of the normalised Gaussian
     n = A.shape[1]
     L = fft.next_fast_len(n + 4 * rad, real=True)
     Ap = np.pad(A, ((0, 0), (rad, rad)), mode="edge")
@@ -301,7 +303,7 @@ def _dp_path(Z, order, kmax, cost, path):
             bd = 0
             for d in range(max(-kmax, -j), min(kmax, m - 1 - j) + 1):
                 v = S[j + d] - cost[d + kmax]
-                if v > best:
+                if v > best:  # strict: the first best shift in ascending order
                     best = v
                     bd = d
             T[j] = best + row[j]

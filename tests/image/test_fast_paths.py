@@ -70,6 +70,8 @@ def test_compiled_path_search_equals_reference():
 def test_fft_radial_smoothing_equals_direct():
     rng = np.random.default_rng(7)
     A = np.cumsum(rng.normal(size=(90, 183)), axis=1)
-    for sigma, truncate in ((8.0, 4.0), (20.4, 2.0), (51.2, 2.0), (3.0, 4.0)):
-        ref = gaussian_filter1d(A, sigma, axis=1, mode="nearest", truncate=truncate)
-        assert np.max(np.abs(smooth_radial(A, sigma, truncate) - ref)) <= 1e-12 * np.max(np.abs(ref))
+    for sigma, truncate, order in ((8.0, 4.0, 0), (12.0, 4.0, 0), (20.4, 2.0, 0), (51.2, 2.0, 0), (3.0, 4.0, 0),
+                                   (12.8, 3.0, 2), (14.0, 3.0, 2), (3.0, 3.0, 2)):
+        ref = gaussian_filter1d(A, sigma, axis=1, order=order, mode="nearest", truncate=truncate)
+        got = smooth_radial(A, sigma, truncate, order)
+        assert np.max(np.abs(got - ref)) <= 1e-12 * np.max(np.abs(ref))
