@@ -1,0 +1,270 @@
+"""Resolved fold count, part (a) of issue 23 (docs/resolved_w.md): one deflated state refined
+level by level and relaxed at the same volume.
+
+    python benchmarks/resolved_w.py                # every level not stored yet, up to --levels
+    python benchmarks/resolved_w.py --levels 3     # up to level 3
+    python benchmarks/resolved_w.py --table        # the stored levels only
+
+Level 0: the deflation of the 2,562-vertex icosphere at fvk 6.06e4, nu 0.5 (d/R 0.0122) to
+dV/V 0.6 (``simulate`` into benchmarks/resolved_w/deflation/, resumed from its checkpoint when
+interrupted), its last equilibrium re-solved on the labelled copy of the same mesh
+(refine.adaptive_mesh: the same triangles) to read its inertia. Level L >= 1: the faces of level
+L - 1's state marked by RefineSettings(max_levels=L) (refine.deflation_marks: hinges turning more
+than the resolution bound, and the dimple's inverted cap and rim), refined (refine.refine), the
+state carried over (Hermite-lifted midpoints) and relaxed by Newton at the same dV/V of the fine
+mesh's own rest volume (deflate.relax_refined, the path a refining deflation takes; the dimple
+hold re-anchored about the deflation's axis).
+
+Each level runs in its own process (its peak RSS is its own) under a time limit (--level-timeout,
+20 min: the machine's budget for one run); a level that does not finish in it is recorded as such
+and ends the study. A finished level is stored as ``levelL.npz`` (positions, and the faces marked
+on level L - 1's mesh, from which the mesh chain is rebuilt: refine.refine is deterministic) and
+``levelL.json`` (the figures, the npz's sha256, seed, versions, settings); a stored level whose
+npz does not match its checksum is refused, not used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import io
+import json
+import logging
+import os
+import resource
+import subprocess
+import sys
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent / "resolved_w"
+FVK, NU, VERTICES, DV = 6.06e4, 0.5, 2562, 0.6
+SEED = 0
+
+log = logging.getLogger("resolved_w")
+
+
+# -- stored levels ------------------------------------------------------------------------------
+def _paths(level: int) -> tuple[Path, Path]:
+    return HERE / f"level{level}.npz", HERE / f"level{level}.json"
+
+
+def stored(level: int) -> dict | None:
+    """The stored figures of a level (None: not run), its npz checked against the checksum."""
+    npz, js = _paths(level)
+    if not js.exists():
+        return None
+    meta = json.loads(js.read_text())
+    if meta.get("finished"):
+        digest = hashlib.sha256(npz.read_bytes()).hexdigest() if npz.exists() else None
+        if digest != meta["npz_sha256"]:
+            raise RuntimeError(f"{npz}: sha256 {digest} does not match {js} ({meta['npz_sha256']})")
+    return meta
+
+
+def _save(level: int, arrays: dict, meta: dict):
+    npz, js = _paths(level)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    data = buf.getvalue()
+    npz.write_bytes(data)
+    js.write_text(json.dumps(dict(meta, finished=True, npz=npz.name, npz_sha256=hashlib.sha256(data).hexdigest()),
+                             indent=1) + "\n")
+
+
+def _load_arrays(level: int) -> dict:
+    stored(level)  # checksum
+    with np.load(_paths(level)[0]) as z:
+        return {k: np.array(z[k]) for k in z.files}
+
+
+# -- level 0: the deflation -------------------------------------------------------------------------
+def deflated_state():
+    """The deflation's state at dV/V 0.6 (run or resumed here when not finished)."""
+    from shellinfer.solver import simulate
+    from shellinfer.solver.checkpoint import load_checkpoint
+
+    out = HERE / "deflation"
+    summary = out / "summary.json"
+    done = summary.exists() and json.loads(summary.read_text()).get("stop_reason") == "reached dv_max"
+    if not done:
+        simulate(FVK, NU, vertices=VERTICES, dv_max=DV, seed=SEED, out_dir=out, mesh_dv=(),
+                 resume=(out / "checkpoint.npz").exists())
+    return load_checkpoint(out / "checkpoint.npz").state, json.loads(summary.read_text())
+
+
+def mesh_chain(level: int):
+    """The labelled mesh of every level up to ``level`` (rebuilt from the stored marks)."""
+    from shellinfer.solver.mesh import build_reference
+    from shellinfer.solver.refine import adaptive_mesh, refine
+
+    meshes = [adaptive_mesh(build_reference(VERTICES))]
+    for lv in range(1, level + 1):
+        a = _load_arrays(lv)
+        marked = np.unpackbits(a["marked"], count=len(meshes[-1].geometry.faces)).astype(bool)
+        meshes.append(refine(meshes[-1], marked).fine)
+        if meshes[-1].n_vertices != len(a["x"]):
+            raise RuntimeError(f"level {lv}: rebuilt mesh has {meshes[-1].n_vertices} vertices, stored "
+                               f"positions {len(a['x'])}")
+    return meshes
+
+
+def _figures(model, eq, solver, ob_record) -> dict:
+    """What the table reports of one relaxed state."""
+    from shellinfer.solver.refine import min_rest_edge
+
+    g = model.geometry
+    c = solver.counters.as_dict()
+    r = ob_record
+    return dict(vertices=int(g.n_vertices), faces=int(len(g.faces)), min_edge_over_r=min_rest_edge(g),
+                mean_edge_over_r=g.mean_edge_length,
+                min_edge_over_sqrt_dr=min_rest_edge(g) / np.sqrt(model.material.d_over_r),
+                energy_total=r.energy_total, energy_stretch=r.energy_stretch, energy_koiter=r.energy_koiter,
+                pressure_over_landau=r.pressure_over_landau, converged=bool(eq.converged),
+                stable=None if eq.stable is None else bool(eq.stable),
+                n_negative=None if eq.n_negative is None else int(eq.n_negative), residual=float(eq.residual),
+                hold_force=float(eq.hold_force), state=r.state, folds=int(r.folds), folds_candidate=int(r.folds_candidate),
+                fold_snr=float(r.fold_snr), rim_angle_rad=r.rim_angle_rad, depth_over_r=r.depth_over_r,
+                hinge_angle_max_deg=r.hinge_angle_max_deg, folded_edges=int(r.folded_edges),
+                newton_iterations=int(eq.iterations), escapes=int(eq.escapes),
+                factorizations=int(c["factorizations"]), factor_seconds=float(c["factor_seconds"]))
+
+
+def run_level(level: int, max_vertices: int):
+    """Compute one level in this process and store it."""
+    from shellinfer.solver.deflate import DeflationSettings, _record, observe, relax_refined
+    from shellinfer.solver.material import Material
+    from shellinfer.solver.model import model_on
+    from shellinfer.solver.newton import Continuation, NewtonSolver, find_equilibrium
+    from shellinfer.solver.refine import RefineSettings, deflation_marks, refine
+    from shellinfer.solver.simulate import versions
+
+    t0 = time.perf_counter()
+    load0 = os.getloadavg()
+    state0, summary = deflated_state()
+    mat = Material(FVK, NU)
+    rng = np.random.default_rng(SEED)
+    rs = RefineSettings(max_levels=max(level, 1), max_vertices=max_vertices)
+    settings = DeflationSettings(dv_max=DV, seed=SEED, refine=rs)
+    clock = lambda: time.perf_counter() - t0  # noqa: E731
+    meta = dict(level=level, fvk=FVK, poisson=NU, d_over_r=mat.d_over_r, dv_over_v=state0.dv, seed=SEED,
+                bending="koiter", refine=asdict(rs), versions=versions(), deflation_steps=len(state0.records),
+                deflation_wall_seconds=summary["wall_seconds"])
+    meshes = mesh_chain(max(level - 1, 0))
+    if level == 0:
+        model = model_on(mat, meshes[0].geometry)
+        solver = NewtonSolver(model, settings.newton)
+        x = state0.x_last
+        v_t = model.volume0 * (1.0 - state0.dv)
+        hold = None if state0.hold_axis is None else solver.hold_at(x, state0.hold_axis)
+        t1 = time.perf_counter()
+        eq, _ = find_equilibrium(solver, x, v_t, Continuation(hold=hold), rng)
+        marked = None
+    else:
+        x_prev = _load_arrays(level - 1)["x"] if level > 1 else state0.x_last
+        coarse = model_on(mat, meshes[-1].geometry)
+        state = replace(state0, x_last=x_prev, x_prev=None, continuation=None, mesh=meshes[-1])
+        masks = deflation_marks(meshes[-1], x_prev, rs, observe(coarse, x_prev))
+        marked = np.logical_or.reduce(list(masks.values()))
+        step = refine(meshes[-1], marked)
+        meta["marked"] = {k: int(v.sum()) for k, v in masks.items()}
+        if step.fine.n_vertices > max_vertices:
+            raise SystemExit(f"level {level}: {step.fine.n_vertices} vertices > --max-vertices {max_vertices}")
+        t1 = time.perf_counter()
+        model, solver, _, eq, _ = relax_refined(coarse, NewtonSolver(coarse, settings.newton), state, step, settings, rng)
+        meta["max_generation"] = int(step.fine.generation.max())
+    relax_s = time.perf_counter() - t1
+    record = _record(model, state0.k, state0.dv, eq, "", clock())
+    figures = _figures(model, eq, solver, record)
+    meta.update(figures, relax_seconds=relax_s, wall_seconds=time.perf_counter() - t0,
+                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+                load_average_start=load0[0], load_average_end=os.getloadavg()[0])
+    arrays = dict(x=eq.x)
+    if marked is not None:
+        arrays["marked"] = np.packbits(marked)
+    if not eq.converged:
+        meta["note"] = "not converged: stored for inspection, not a result"
+    _save(level, arrays, meta)
+    print(json.dumps({k: meta[k] for k in ("level", "vertices", "energy_total", "folds", "stable", "newton_iterations",
+                                          "relax_seconds", "peak_rss_mb")}))
+
+
+# -- the table --------------------------------------------------------------------------------------
+COLUMNS = (("level", "level", "d"), ("vertices", "vertices", "d"), ("min edge/sqrt(dR)", "min_edge_over_sqrt_dr", ".2f"),
+           ("E (kappa)", "energy_total", ".3f"), ("dE/E", "energy_change", "+.2%"),
+           ("P/P_L", "pressure_over_landau", ".4f"), ("stable", "stable", ""), ("n_neg", "n_negative", ""),
+           ("state", "state", ""), ("W", "folds", "d"), ("max hinge (deg)", "hinge_angle_max_deg", ".1f"),
+           ("folded edges", "folded_edges", "d"), ("Newton it.", "newton_iterations", "d"),
+           ("factorisations", "factorizations", "d"), ("relax (s)", "relax_seconds", ".0f"),
+           ("wall (s)", "wall_seconds", ".0f"), ("peak RSS (MB)", "peak_rss_mb", ".0f"),
+           ("load", "load_average_start", ".1f"), ("resolved", "resolved", ""))
+
+
+def table(levels: list[dict]) -> str:
+    """Markdown table of the stored levels; dE/E and "resolved" (refine.Resolution: no folded
+    faces, hinges below the bound, energy within 1 % and W unchanged one level up) against the
+    next level."""
+    from shellinfer.solver.refine import RESOLVED_HINGE_DEG, Resolution
+
+    rows = []
+    for i, m in enumerate(levels):
+        m = dict(m)
+        if not m.get("finished"):
+            rows.append(f"| {m['level']} | did not finish within {m.get('timeout_s')} s |" + " |" * (len(COLUMNS) - 2))
+            continue
+        prev = levels[i - 1] if i else None
+        m["energy_change"] = (m["energy_total"] / prev["energy_total"] - 1) if prev and prev.get("finished") else None
+        nxt = levels[i + 1] if i + 1 < len(levels) and levels[i + 1].get("finished") else None
+        res = Resolution(m["folded_edges"], m["hinge_angle_max_deg"], RESOLVED_HINGE_DEG,
+                         None if nxt is None else abs(nxt["energy_total"] / m["energy_total"] - 1),
+                         m["folds"], None if nxt is None else nxt["folds"])
+        m["resolved"] = "?" if nxt is None else ("yes" if res.ok else "no")
+        cells = []
+        for _, key, fmt in COLUMNS:
+            v = m.get(key)
+            cells.append("-" if v is None else (format(v, fmt) if fmt else str(v)))
+        rows.append("| " + " | ".join(cells) + " |")
+    head = "| " + " | ".join(c[0] for c in COLUMNS) + " |\n|" + " --- |" * len(COLUMNS)
+    return head + "\n" + "\n".join(rows)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--levels", type=int, default=3, help="highest level to compute (default 3)")
+    ap.add_argument("--level-timeout", type=float, default=1200.0, help="seconds allowed per level (default 1200)")
+    ap.add_argument("--max-vertices", type=int, default=200000, help="no level with more vertices (default 200000)")
+    ap.add_argument("--table", action="store_true", help="print the stored levels only")
+    ap.add_argument("--level", type=int, default=None, help=argparse.SUPPRESS)  # one level, in this process
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    for name in ("shellinfer.solver.newton", "shellinfer.solver.linalg"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+    HERE.mkdir(exist_ok=True)
+    if args.level is not None:
+        run_level(args.level, args.max_vertices)
+        return
+    if not args.table:
+        for level in range(args.levels + 1):
+            meta = stored(level)
+            if meta is not None:
+                if not meta.get("finished"):
+                    break  # did not fit: the study stops there
+                continue
+            cmd = [sys.executable, __file__, "--level", str(level), "--max-vertices", str(args.max_vertices)]
+            try:
+                subprocess.run(cmd, check=True, timeout=args.level_timeout)
+            except subprocess.TimeoutExpired:
+                _paths(level)[1].write_text(json.dumps(dict(level=level, finished=False, timeout_s=args.level_timeout,
+                                                            load_average=os.getloadavg()[0])) + "\n")
+                print(f"level {level} did not finish within {args.level_timeout:.0f} s: the study stops there")
+                break
+    levels = [m for m in (stored(lv) for lv in range(args.levels + 1)) if m is not None]
+    print(f"fvk {FVK:g}, nu {NU:g}, dV/V {DV}, from {VERTICES} vertices (seed {SEED})")
+    print(table(levels))
+
+
+if __name__ == "__main__":
+    main()
