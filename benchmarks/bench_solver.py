@@ -3,7 +3,7 @@
     python benchmarks/bench_solver.py [--vertices 10242] [--fvk 9330] [--poisson 0.3] [--dv-max 0.8]
                                       [--bending koiter|cotangent|cotangent-perp] [--seed 0]
                                       [--old-python PATH] [--rounds 1] [--only new|old]
-                                      [--out DIR] [--resume]
+                                      [--out DIR] [--resume] [--krylov]
 
 Each deflation runs in its own process (its peak memory is its own): with ``--old-python`` (the
 interpreter of another install of shellinfer, e.g. a virtual environment whose package points at a
@@ -15,7 +15,8 @@ three costliest equilibria; then whether the two trajectories agree (same equili
 largest relative pressure and energy difference). Targets (issue 20): <= 60 s and <= 2 GB at 10,242
 vertices on 2 cores; <= 10 min and <= 6 GB at 40,962.
 
-``--only new --out DIR --resume``: one run of the new solver writing its trajectory, summary and
+``--krylov``: the new solver with its Krylov steps (``NewtonSettings(krylov=True)``, off by default;
+docs/solver.md). ``--only new --out DIR --resume``: one run of the new solver writing its trajectory, summary and
 checkpoint to DIR, continued from DIR's checkpoint when there is one (long runs, e.g. 40,962
 vertices, in the background).
 """
@@ -42,9 +43,15 @@ def child(args):
     simulate(1000, 0.3, vertices=42, dv_max=0.002, bending=args.bending)
     out = Path(args.out)
     resume = bool(args.resume and (out / "checkpoint.npz").exists())
+    newton_settings = None
+    if args.krylov:
+        from shellinfer.solver.newton import NewtonSettings
+
+        newton_settings = NewtonSettings(krylov=True)
     t0 = time.perf_counter()
     res = simulate(args.fvk, args.poisson, vertices=args.vertices, dv_max=args.dv_max, seed=args.seed,
-                   out_dir=out, bending=args.bending, resume=resume, final_mesh=False, mesh_dv=())
+                   out_dir=out, bending=args.bending, resume=resume, final_mesh=False, mesh_dv=(),
+                   newton=newton_settings)
     wall = time.perf_counter() - t0
     s, tr = res.summary, res.trajectory
     c = s["counters"]
@@ -78,12 +85,14 @@ def _checkpoint_counters(out: Path) -> dict:
         return {}
 
 
-def run_one(python, args, out):
+def run_one(python, args, out, krylov=False):
     """One child run with the given interpreter, writing to ``out`` (cwd outside the repository:
-    its root would shadow the installed package); returns its JSON record."""
+    its root would shadow the installed package); returns its JSON record. ``krylov``: the new
+    solver with its Krylov steps on (NewtonSettings.krylov; an old install has no such setting)."""
     cmd = [python, os.path.abspath(__file__), "--child", "--vertices", str(args.vertices), "--fvk", str(args.fvk),
            "--poisson", str(args.poisson), "--dv-max", str(args.dv_max), "--seed", str(args.seed),
-           "--bending", args.bending, "--out", str(out)] + (["--resume"] if args.resume else [])
+           "--bending", args.bending, "--out", str(out)] + (["--resume"] if args.resume else []) + (
+           ["--krylov"] if krylov else [])
     proc = subprocess.run(cmd, cwd=tempfile.gettempdir(), capture_output=True, text=True)
     if proc.returncode != 0:
         sys.exit(f"bench_solver: the run with {python} failed:\n{proc.stderr[-3000:]}")
@@ -105,11 +114,14 @@ def agreement(new: dict, old: dict) -> dict:
     return dict(same_equilibria=len(a) == len(b), same_states=bool((a.state[:n] == b.state[:n]).all()),
                 same_w=bool((a.folds[:n] == b.folds[:n]).all()), same_stable=bool((a.stable[:n] == b.stable[:n]).all()),
                 same_iterations=bool((a.newton_iterations[:n] == b.newton_iterations[:n]).all()),
-                pressure_max_rel_diff=rel("pressure_over_landau"), energy_max_rel_diff=rel("energy_total"))
+                pressure_max_rel_diff=rel("pressure_over_landau"), energy_max_rel_diff=rel("energy_total"),
+                differ=[f"dV/V {a.dv_over_v[i]:.4f}: {a.state[i]} W {a.folds[i]} / {b.state[i]} W {b.folds[i]}"
+                        for i in range(n) if a.state[i] != b.state[i] or a.folds[i] != b.folds[i]])
 
 
 ROWS = ("wall_s", "equilibria", "newton_iterations", "factorizations", "analyses", "gradient_checks", "factor_s",
-        "derivatives_s", "krylov_steps", "krylov_iterations", "krylov_fallbacks", "krylov_s", "other_s", "peak_rss_mb", "buckle1_dv_over_v", "buckle1_pressure_over_landau",
+        "derivatives_s", "krylov_steps", "krylov_iterations", "krylov_fallbacks", "krylov_s",
+        "other_s", "peak_rss_mb", "buckle1_dv_over_v", "buckle1_pressure_over_landau",
         "buckle2_dv_over_v", "folds_deflated", "dv_reached", "stop_reason")
 
 
@@ -142,6 +154,8 @@ def main():
     ap.add_argument("--only", choices=("new", "old"))
     ap.add_argument("--out", help="--only: keep the run's trajectory, summary and checkpoint here")
     ap.add_argument("--resume", action="store_true", help="--only with --out: continue from its checkpoint")
+    ap.add_argument("--krylov", action="store_true",
+                    help="the new solver with NewtonSettings(krylov=True) (Krylov steps on an earlier factorisation)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -158,7 +172,7 @@ def main():
             out = args.out if args.only and args.out else tempfile.mkdtemp(prefix="bench_solver_")
             if out != args.out:
                 scratch.append(out)
-            r = run_one(pythons[label], args, out)
+            r = run_one(pythons[label], args, out, krylov=args.krylov and label == "new")
             r.update(label=label, round=k + 1, load_after=os.getloadavg()[0])
             print(f"  {label} round {k + 1}: {r['wall_s']:.1f} s, load {r['load_after']:.1f}; {json.dumps(r)}", flush=True)
             runs.append(r)

@@ -27,6 +27,18 @@ in that step). Not on the spherical branch (``stop_on_saddle``), whose loss of s
 is the first buckling. Until 0.5.2 every equilibrium ended with one more Hessian and
 factorisation only to re-read the inertia.
 
+Factorisation reuse (Krylov steps, ``NewtonSettings.krylov``, off by default): away from the
+local regime (residual >= ``local_residual``), on an iterate whose last inertia read was stable (k negative pivots, no shift), off the spherical
+branch, the Newton system K(x) [dx; m] = [-r; -c] is first solved by GMRES preconditioned by the
+last unshifted stable factorisation (the last equilibrium's, or an earlier iterate's of this
+solve; krylov.py), and the step is taken as a stable iterate's (backtracking on the energy at
+imposed volume). It assumes the inertia read at the factorisation: the line search's descent
+test is what guards it, and a fresh factorisation (with its inertia) follows in the same iteration
+when GMRES misses ``krylov_rtol`` within ``krylov_max_iter`` applications, when the line search
+finds no descent, and after ``krylov_max_reuse`` steps on one factorisation. The local regime
+keeps the direct step (its factorisation feeds the gradient-first check), so every equilibrium's
+inertia is still read from a factorisation at it or one short step behind it, as without reuse.
+
 Dimple position (``DimpleHold``, in the continuation): on a continuous sphere a single dimple may sit anywhere
 (a neutral mode); on the icosphere it feels a weak lattice potential and drifts along it
 (measured: 3 edges in 150 Newton iterations at 10,242 vertices, fvk 6.06e4, each iteration
@@ -125,8 +137,9 @@ class NewtonSettings:
     # the Newton system is first solved by GMRES preconditioned by the last unshifted stable
     # factorisation (the last equilibrium's or an earlier iterate's), to a relative residual
     # krylov_rtol in at most krylov_max_iter preconditioner applications; one factorisation serves
-    # at most krylov_max_reuse such steps. PARDISO only (the inertia is needed).
-    krylov: bool = True
+    # at most krylov_max_reuse such steps. PARDISO only (the inertia is needed). Off by default: at
+    # 10,242 vertices it saved a fifth of the factorisations and no wall time (docs/solver.md).
+    krylov: bool = False
     krylov_rtol: float = 1e-2
     krylov_max_iter: int = 10
     krylov_max_reuse: int = 4
