@@ -169,15 +169,24 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
                         f"dV/V above {dv_over_v_cap(hi, 1.0)[1]:.2f}) shades like a sphere face-on and is not excluded")
                 out.append(_creases_or_sphere(img, fit, rim, base, r_sd, note))
             continue
+        if rim.wall_band_px > 0 and np.isfinite(rim.search_limit_px):
+            # Only the dimple's inner wall was traced (no crest line): a W-fold crease pattern across the
+            # disc, the stricter cue (folds.count_creases), gives W as it did without the trace.
+            cc = count_creases(img, fit.x, fit.y, fit.r)
+            if cc is not None:
+                out.append(_creases_or_sphere(img, fit, rim, base, r_sd, "", cc=cc))
+                continue
         out.append(_with_rim(img, fit, rim, base, r_sd, deformed_note))
     return out
 
 
-def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical") -> CapsuleMeasurement:
-    """No rim inside the searched band: a W-fold crease pattern across the disc (folds.count_creases) makes
-    it a deep polygonal depression with its rim in the band [search limit, R] (rim radius and dV/V
-    censored to that range); otherwise ``state`` (spherical, dV/V 0, or unknown) with the note."""
-    cc = count_creases(img, fit.x, fit.y, fit.r) if np.isfinite(rim.search_limit_px) else None
+def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=None) -> CapsuleMeasurement:
+    """No rim inside the searched band: a W-fold crease pattern across the disc (folds.count_creases, or
+    ``cc`` when already counted) makes it a deep polygonal depression with its rim in the band
+    [search limit, R] (rim radius and dV/V censored to that range); otherwise ``state`` (spherical,
+    dV/V 0, or unknown) with the note."""
+    if cc is None:
+        cc = count_creases(img, fit.x, fit.y, fit.r) if np.isfinite(rim.search_limit_px) else None
     if cc is None:
         if state == "spherical":
             return CapsuleMeasurement(**base, state="spherical", rim_angle_rad=0.0, dv_over_v=0.0, folds=0,
@@ -186,7 +195,8 @@ def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical") -> Ca
     lo = min(rim.search_limit_px, fit.r)
     r_rim, r_rim_sd = 0.5 * (lo + fit.r), 0.5 * (fit.r - lo)
     th, dv, dv_sd = dv_over_v_cap(r_rim, fit.r, r_rim_sd, r_sd)
-    why = (f"no rim inside {lo / fit.r:.2f} R, but {cc.folds} radial fold creases across the disc: a deep "
+    seen = "only the dimple's inner wall traced" if rim.found else "no rim"
+    why = (f"{seen} inside {lo / fit.r:.2f} R, but {cc.folds} radial fold creases across the disc: a deep "
            f"depression with its rim between {lo / fit.r:.2f} R and the outline; W from the creases, rim radius "
            "and dV/V censored to that range")
     cx, cy = fit.x, fit.y
@@ -201,6 +211,13 @@ def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical") -> Ca
 def _censored_radius(fit, rim, deformed_note):
     """Rim radius, its sd and a note: the measured mean radius, or a censored range (module docs)."""
     r_rim, r_rim_sd, note = rim.radius_px, rim.radius_sd_px, ""
+    if rim.wall_band_px > 0:
+        # Traced on the dimple's steep inner wall (rim.find_rim): the crest lies outside the trace, by up to
+        # about the band's width; report the middle of [trace, trace + band] with the half-width in the sd.
+        half = 0.5 * min(rim.wall_band_px, max(fit.r - r_rim, 0.0))
+        r_rim, r_rim_sd = r_rim + half, math.hypot(r_rim_sd, half)
+        note = ("rim traced on the dimple's inner wall (no crest line stood out): rim radius and dV/V "
+                "from [trace, trace + band width]")
     if rim.clipped_fraction > CLIPPED_MIN:
         # Censored rim: on a fraction f of azimuths it sits at the search limit and may really lie
         # anywhere out to the outline, so the mean radius lies in [r0, r0 + f (R - r_limit)]. Report

@@ -56,6 +56,9 @@ class RimFit:
     search_limit_px: float = float("nan")
     # Per azimuth: the rim point sits at the outer search limit (a bound, not a position); None if unknown.
     at_limit: np.ndarray | None = None
+    # > 0 when the rim was traced on the dimple's steep inner wall (no crest path stood out): about how far
+    # inside the crest that trace lies (two broad ridge scales), px.
+    wall_band_px: float = 0.0
 
 
 def fourier_order(r: np.ndarray) -> int:
@@ -401,8 +404,6 @@ def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.
     Pf = (Pc - sphere_profile(Pc, rc / R))
     pol = _polarity(img, cx, cy, R)
     broad = broad_scales(dr, R)
-    Z, S = feature_map(Pf, pad, raw=Pc, polarity=pol, broad=broad)
-    Z, S = np.ascontiguousarray(Z[:, pad:]), np.ascontiguousarray(S[:, pad:])
     # A narrow feature must stand out against both the stiff sphere model and a flexible smooth baseline
     # (sphere_profile with B-spline knots >= 24 bins apart, narrow lines rejected): each subtraction makes
     # its own artefacts where the other does not. The stiff fit gives up the band's outer end on specular
@@ -417,42 +418,46 @@ def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.
     mprof = np.median(Pc, axis=0) if np.isfinite(Pc).all() else np.nanmedian(Pc, axis=0)
     mad1 = float(np.nanmedian(np.abs((mprof - (Pc - Pf)[0])[pad:])))
     mad2 = float(np.nanmedian(np.abs((mprof - prof2)[pad:])))
-    if mad1 > STIFF_MISFIT_RATIO * mad2:
-        Z2 = feature_map(Pc - prof2, pad)[0][:, pad:]
-        Z = np.where(S > NARROW_SCALES[-1], Z, np.minimum(Z, Z2))
+    Z2 = feature_map(Pc - prof2, pad)[0][:, pad:] if mad1 > STIFF_MISFIT_RATIO * mad2 else None
+
+    def detection_map(sense, Pf=Pf, Pc=Pc):
+        Z, S = feature_map(Pf, pad, raw=Pc, polarity=sense, broad=broad)
+        Z, S = np.ascontiguousarray(Z[:, pad:]), np.ascontiguousarray(S[:, pad:])
+        if Z2 is not None:
+            Z = np.where(S > NARROW_SCALES[-1], Z, np.minimum(Z, Z2))
+        return Z, S
+
     Pf, Praw = Pf[:, pad:], Pc[:, pad:]
     arc = 2 * np.pi * r_hi / len(phi) / dr
     kmax = int(np.ceil(2.0 * arc)) + 1
-    # The map and its three azimuth-scrambled copies (the null) go through one batched search.
-    stack, scales = [Z], [S]
-    for _ in range(3):
-        shift = rng.integers(0, n_r, size=len(phi))
-        idx = (np.arange(n_r)[None, :] + shift[:, None]) % n_r
-        stack.append(np.take_along_axis(Z, idx, axis=1))
-        scales.append(np.take_along_axis(S, idx, axis=1))
-    paths, scores = best_path(np.stack(stack), kmax)
-    path, score = paths[0], float(scores[0])
+    Z, S = detection_map(pol)
+    path, score, null, prominence, null_prom = _path_search(Z, S, kmax, rng)
+    coherent = _coherent(score, null, prominence, null_prom)
+    wall = False
+    if not coherent and broad and pol != 0.0:
+        # The band where the depression meets the shell has two broad extrema: the crest (n_z = 1, the
+        # sense of the capsule centre) and, just inside it, the steep inner wall of the dimple (n_z -> 0,
+        # the sense of the outline: dark in transmission by path length, bright in fluorescence). Where no
+        # crest path stands out, the wall's closed path is the rim's trace (it has the rim's corners; its
+        # radius lies inside the crest's, see the note in measure.py). Its own null is drawn from a child
+        # generator, so the other capsules' nulls are those of the crest search alone.
+        Zw, Sw = detection_map(-pol)
+        res = _path_search(Zw, Sw, kmax, rng.spawn(1)[0])
+        pinned = np.mean(res[0] <= 1) + np.mean(res[0] >= n_r - 3)
+        log.debug("wall path score %.2f null %.2f prominence %.2f null %.2f pinned %.2f", *res[1:], pinned)
+        if _coherent(*res[1:]) and pinned <= 0.5:
+            Z, S = Zw, Sw
+            path, score, null, prominence, null_prom = res
+            coherent, wall = True, True
     ia = np.arange(len(phi))
-
-    def half_of(Ss, pth):
-        return np.maximum(6, np.round(2.0 * Ss[ia, pth])).astype(int)
-
-    nulls = [float(sc) for sc in scores[1:]]
-    null_proms = [_prominence(Zs, pth, half_of(Ss, pth)) for Zs, Ss, pth in zip(stack[1:], scales[1:], paths[1:])]
-    null = float(np.mean(nulls))
-    null_prom = float(np.mean(null_proms))
-    prominence = _prominence(Z, path, half_of(S, path))
     at_inner = float(np.mean(path <= 1))
     # Azimuths where the path sits at the outer search limit: the rim may lie beyond it, in the
     # outline band, where it cannot be told from the outline's own edge (deep depressions).
     outer = path >= n_r - 3
     at_outer = float(np.mean(outer))
     at_edge = at_inner + at_outer
-    log.debug("rim path score %.2f null %.2f prominence %.2f null %.2f", score, null, prominence, null_prom)
-    # A rim is coherent (its path scores well above the best incoherent path through the same map) and
-    # narrow (it stands out of its radial neighbourhood more than the null path does), and it is not
-    # pinned to the search limits (the outline's own edge band).
-    coherent = score > 1.5 * null and score > null + 2.0 and prominence > null_prom + 1.5
+    log.debug("rim path score %.2f null %.2f prominence %.2f null %.2f wall %s", score, null, prominence, null_prom,
+              wall)
     if coherent and at_outer > 0.5:
         return RimFit(False, f"depression rim not separable from the outline (at the search limit {r_hi / R:.2f} R "
                       f"on {100 * at_outer:.0f} % of azimuths): opening angle above ~{np.degrees(np.arcsin(r_hi / R)):.0f} deg, "
@@ -474,7 +479,7 @@ def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.
     s_path = S[i, path]
     if broad and np.mean(s_path > NARROW_SCALES[-1]) > 0.5:
         s_b = float(np.median(s_path[s_path > NARROW_SCALES[-1]]))
-        rc = _locate_crest(Praw, path, s_b, pol)
+        rc = _locate_crest(Praw, path, s_b, -pol if wall else pol)
         rr = np.where(np.isfinite(rc), rc, rr)
     rr = r_lo + rr * dr
     # Points where the feature is weak (the path bridging a gap) carry no information.
@@ -492,4 +497,32 @@ def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.
     y = cy - float(curve.coef_sin[1])
     rr = np.where(curve.inliers, rr, np.nan)
     return RimFit(True, "", score, null, coverage, phi, rr, curve, x, y, r0, r0_sd, clipped_fraction=at_outer,
-                  search_limit_px=r_hi, at_limit=outer)
+                  search_limit_px=r_hi, at_limit=outer, wall_band_px=2.0 * float(max(broad)) * dr if wall else 0.0)
+
+
+def _path_search(Z, S, kmax, rng):
+    """Best closed path through Z and through three azimuth-scrambled copies (the null, searched in the
+    same batch): (path, score, null score, prominence, null prominence)."""
+    n_phi, n_r = Z.shape
+    stack, scales = [Z], [S]
+    for _ in range(3):
+        shift = rng.integers(0, n_r, size=n_phi)
+        idx = (np.arange(n_r)[None, :] + shift[:, None]) % n_r
+        stack.append(np.take_along_axis(Z, idx, axis=1))
+        scales.append(np.take_along_axis(S, idx, axis=1))
+    paths, scores = best_path(np.stack(stack), kmax)
+    ia = np.arange(n_phi)
+
+    def half_of(Ss, pth):
+        return np.maximum(6, np.round(2.0 * Ss[ia, pth])).astype(int)
+
+    null = float(np.mean([float(sc) for sc in scores[1:]]))
+    null_prom = float(np.mean([_prominence(Zs, pth, half_of(Ss, pth))
+                               for Zs, Ss, pth in zip(stack[1:], scales[1:], paths[1:])]))
+    return paths[0], float(scores[0]), null, _prominence(Z, paths[0], half_of(S, paths[0])), null_prom
+
+
+def _coherent(score, null, prominence, null_prom) -> bool:
+    """A rim is coherent (its path scores well above the best incoherent path through the same map) and
+    narrow (it stands out of its radial neighbourhood more than the null path does)."""
+    return score > 1.5 * null and score > null + 2.0 and prominence > null_prom + 1.5
