@@ -2,7 +2,9 @@
 
 Run: python benchmarks/bench_image.py [--repeats N]. Renders one seeded 1632 x 1224 (2.0 MP) bright-field
 image of a polygonal capsule, writes it as PNG, then times shellinfer.image.measure_image on it (file
-reading and decoding included) with OpenCV and BLAS limited to one thread.
+reading and decoding included) with OpenCV and BLAS limited to one thread. Reports wall and CPU seconds
+(process time: on a shared, loaded machine the wall time mostly measures the other jobs); pin it to one
+core with `taskset -c N` and record the load average beside the figures.
 """
 
 from __future__ import annotations
@@ -36,16 +38,18 @@ def main():
         path = os.path.join(d, "bench.png")
         cv2.imwrite(path, img)
         measure_image(path)  # warm-up: imports
-        times = []
+        times, cpu = [], []
         for _ in range(args.repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             ms = measure_image(path)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
     m = ms[0]
     print(f"image 1632 x 1224 ({img.size / 1e6:.2f} MP), capsule R = {truth[0].radius_px:.0f} px, W = {truth[0].folds}")
     print(f"measured: R = {m.capsule_radius_px:.1f} px, rim = {m.rim_radius_px:.1f} px (true {truth[0].rim_radius_px:.1f}), "
           f"W = {m.folds}, state = {m.state}")
-    print(f"seconds per image (1 thread): median {np.median(times):.3f}, min {min(times):.3f}, max {max(times):.3f}")
+    print(f"seconds per image (1 thread): median {np.median(times):.3f}, min {min(times):.3f}, max {max(times):.3f}; "
+          f"CPU median {np.median(cpu):.3f}, min {min(cpu):.3f}; load average {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
