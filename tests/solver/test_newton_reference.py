@@ -6,8 +6,8 @@ equilibria, the buckling start and the dimple hold included).
 Solved with a fresh factorisation every iteration (``NewtonSettings(krylov=False)``, the path of that
 commit) the restructuring keeps it exactly: the same equilibria, states, W, stability and Newton
 iteration counts, pressures and energies to rounding (on the machine that wrote the file they were
-bit-identical; another CPU's MKL may round otherwise). With the Krylov steps on (the default,
-krylov.py) the steps, hence the iteration counts, differ, and the trajectory must be the same physics:
+bit-identical; another CPU's MKL may round otherwise); this is the default. With the Krylov steps on
+(``krylov=True``, krylov.py) the steps, hence the iteration counts, differ, and the trajectory must be the same physics:
 the same equilibria, states, W, stability and escapes, pressures within the Newton tolerance
 (``gtol`` x DeltaP_Landau; measured 4.8e-9) and energies within ``gtol`` relative (measured 3.4e-10
 where the energy is not zero)."""
