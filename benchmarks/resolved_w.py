@@ -151,7 +151,7 @@ def run_level(level: int, max_vertices: int):
     settings = DeflationSettings(dv_max=DV, seed=SEED, refine=rs)
     clock = lambda: time.perf_counter() - t0  # noqa: E731
     meta = dict(level=level, fvk=FVK, poisson=NU, d_over_r=mat.d_over_r, dv_over_v=state0.dv, seed=SEED,
-                bending="koiter", refine=asdict(rs), versions=versions(), deflation_steps=len(state0.records),
+                bending="koiter", refine=asdict(rs), newton=asdict(settings.newton), versions=versions(), deflation_steps=len(state0.records),
                 deflation_wall_seconds=summary["wall_seconds"])
     meshes = mesh_chain(max(level - 1, 0))
     if level == 0:
