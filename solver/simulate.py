@@ -171,7 +171,9 @@ def simulate(fvk: float, poisson: float, *, vertices: int | None = None, dv_max:
             s["counters"] = dict(newton_iterations=c["iterations"], factorizations=c["factorizations"],
                                  analyses=c["analyses"], factor_seconds=c["factor_seconds"],
                                  derivative_seconds=c["derivative_seconds"], gradient_checks=c["gradient_checks"],
-                                 escapes=c["escapes"], eigen_checks=c["eig_checks"], eigen_seconds=c["eig_seconds"])
+                                 escapes=c["escapes"], eigen_checks=c["eig_checks"], eigen_seconds=c["eig_seconds"],
+                                 krylov_steps=c["krylov_solves"], krylov_iterations=c["krylov_iterations"],
+                                 krylov_fallbacks=c["krylov_fallbacks"], krylov_seconds=c["krylov_seconds"])
         # Each resume: the step, dV/V and compute time at which the run was continued (checkpoint.py).
         s["resumes"] = list(latest[0].resumes) if latest[0] is not None else []
         return s
