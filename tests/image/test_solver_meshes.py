@@ -16,7 +16,8 @@ trimesh = pytest.importorskip("trimesh")
 
 from shellinfer.solver.energy import bending
 from shellinfer.solver.mesh import build_reference
-from shellinfer.solver.observe import _fit_sphere, observe_shape
+from cases import fit_sphere
+from shellinfer.solver.observe import observe_shape
 
 from shellinfer.image import measure_array
 from shellinfer.image import synthetic as syn
@@ -33,7 +34,7 @@ def _face_on(x, faces):
     K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
     rot = np.eye(3) + K + K @ K / (1 + c)
     r = np.linalg.norm(x - x.mean(0), axis=1)
-    cen, R = _fit_sphere(x[r > np.quantile(r, 0.6)])
+    cen, R = fit_sphere(x[r > np.quantile(r, 0.6)])
     return ((x - cen) / R) @ rot.T, ob
 
 

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 from shellinfer.solver.energy import bending
 from shellinfer.solver.mesh import build_reference
-from shellinfer.solver.observe import _fit_sphere, observe_shape
+from cases import fit_sphere
+from shellinfer.solver.observe import observe_shape
 
 from shellinfer.image import measure_array
 from shellinfer.image import synthetic as syn
@@ -52,7 +53,7 @@ def shell(request, geometry):
     K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
     rot = np.eye(3) + K + K @ K / (1 + c)
     r = np.linalg.norm(x - x.mean(0), axis=1)
-    cen, R = _fit_sphere(x[r > np.quantile(r, 0.6)])
+    cen, R = fit_sphere(x[r > np.quantile(r, 0.6)])
     xr = ((x - cen) / R) @ rot.T
     nm = syn.rasterize([(syn.place(xr, (200, 200), R_PX), faces)], (400, 400), supersample=2)
     return request.param, ob, nm
