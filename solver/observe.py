@@ -71,18 +71,36 @@ class ShapeObservation:
     corner_azimuths: tuple = ()     # azimuths of the s-cones about the axis frame (mesh.axis_frame), rad
 
 
-def _fit_sphere(p: np.ndarray) -> tuple[np.ndarray, float]:
-    """Algebraic least-squares sphere: |p|^2 = 2 c.p + (R^2 - |c|^2)."""
-    A = np.column_stack([2 * p, np.ones(len(p))])
-    b = (p**2).sum(1)
+def vertex_areas(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Barycentric vertex areas (a third of each incident face's area), normalised to sum 1: the
+    weights of every statistic over vertices, so that a mesh refined locally (vertices crowded into
+    the dimple, refine.py) is read as the same surface as a uniform one."""
+    f = np.asarray(faces)
+    a = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+    w = np.bincount(f.ravel(), weights=np.repeat(a / 3.0, 3), minlength=len(x))
+    return w / w.sum()
+
+
+def _weighted_quantile(v: np.ndarray, w: np.ndarray, q: float) -> float:
+    """The q-quantile of v under weights w (the smallest v whose cumulative weight reaches q)."""
+    order = np.argsort(v)
+    cw = np.cumsum(w[order])
+    return float(v[order][min(int(np.searchsorted(cw, q * cw[-1])), len(v) - 1)])
+
+
+def _fit_sphere(p: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:
+    """Algebraic least-squares sphere |p|^2 = 2 c.p + (R^2 - |c|^2), each point weighted by w (its area)."""
+    sw = np.sqrt(w)[:, None]
+    A = np.column_stack([2 * p, np.ones(len(p))]) * sw
+    b = (p**2).sum(1) * sw[:, 0]
     sol, *_ = np.linalg.lstsq(A, b, rcond=None)
     c = sol[:3]
     return c, float(np.sqrt(sol[3] + c @ c))
 
 
-def _rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Proper rotation Q minimising sum |Q a_i - b_i|^2 (Kabsch: SVD of sum a_i b_i^T)."""
-    U, _, Vt = np.linalg.svd(a.T @ b)
+def _rotation(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Proper rotation Q minimising sum w_i |Q a_i - b_i|^2 (Kabsch: SVD of sum w_i a_i b_i^T)."""
+    U, _, Vt = np.linalg.svd(a.T @ (w[:, None] * b))
     d = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
     return Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
 
@@ -103,11 +121,15 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
     to the non-depressed vertices (seeded by the least displaced 40 %); tangential sliding of the
     material changes the test only at second order."""
     n = len(x)
+    # Every statistic over vertices is weighted by the vertex's area (a locally refined mesh crowds
+    # its vertices into the dimple: counted, they outvote the undeformed part and the sphere fit,
+    # the seed and the scale follow the dimple; docs/observe.md "Locally refined meshes").
+    wa = vertex_areas(x, faces)
     if x_rest is not None:
         n0 = x_rest - x_rest.mean(0)
         n0 /= np.linalg.norm(n0, axis=1, keepdims=True)
         moved = np.linalg.norm(x - x_rest, axis=1)
-        outer = moved <= np.quantile(moved, 0.4)
+        outer = moved <= _weighted_quantile(moved, wa, 0.4)
         rounds = 6
 
         def residual(c, R, outer):
@@ -116,38 +138,39 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
             # (Kabsch): the gauge pins three vertices, not the depression, so a deep state turns
             # as a whole (17-21 deg at dV/V 0.5-0.7 on 2,562-vertex runs at fvk 6.06e4), and a
             # turned point lies R t^2 / 2 inside its unrotated rest direction (read `spherical`).
-            Q = _rotation(n0[outer], x[outer] - c)
+            Q = _rotation(n0[outer], x[outer] - c, wa[outer])
             n_rot = n0 @ Q.T
             return np.einsum("ij,ij->i", x - c - R * n_rot, n_rot)
     else:
         r = np.linalg.norm(x - x.mean(0), axis=1)
-        outer = r >= np.quantile(r, 0.6)
+        outer = r >= _weighted_quantile(r, wa, 0.6)
         rounds = 3
 
         def residual(c, R, outer):  # distance from the outer sphere
             return np.linalg.norm(x - c, axis=1) - R
     for _ in range(rounds):
-        c, R = _fit_sphere(x[outer])
+        c, R = _fit_sphere(x[outer], wa[outer])
         resid = residual(c, R, outer)
-        scale = 1.4826 * np.median(np.abs(resid[outer])) + 1e-12
+        scale = 1.4826 * _weighted_quantile(np.abs(resid[outer]), wa[outer], 0.5) + 1e-12
         outer = np.abs(resid) < max(4 * scale, 1e-4)
     # delta: 8 outer-part scales, but at most 0.3 of the deepest inward motion (a mirrored cap moves
     # 2 s z inward, up to ~2 R): in deep states the outer part is no longer a sphere (dV/V 0.73 at
     # fvk 14930 on 2,562 vertices: scale 0.073 R, 8 scale = 0.58 R), and 8 scale would cut the
     # depression at the bottom of its rim, where the band below carries no ridge. Never below
     # 2 d/R (a deformation shallower than the shell's thickness is not a depression) or 0.02.
-    deepest = float(-np.quantile(resid, 0.002))
+    deepest = -_weighted_quantile(resid, wa, 0.002)
     delta = max(0.02, 2.0 * d_over_r, min(8.0 * scale, 0.3 * deepest))
     dimple = resid < -delta
     none = ShapeObservation("spherical", 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), R)
-    if dimple.sum() < max(6, 0.002 * n):
+    if dimple.sum() < 6 or wa[dimple].sum() < 0.002:
         return none
     # Connected components of the depressed region.
     e = edges[dimple[edges[:, 0]] & dimple[edges[:, 1]]]
     adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     ncomp, labels = connected_components(adj, directed=False)
-    sizes = np.bincount(labels[dimple], minlength=ncomp)
-    big = np.nonzero(sizes >= max(6, 0.1 * sizes.max()))[0]
+    counts = np.bincount(labels[dimple], minlength=ncomp)
+    sizes = np.bincount(labels[dimple], weights=wa[dimple], minlength=ncomp)  # areas
+    big = np.nonzero((counts >= 6) & (sizes >= 0.1 * sizes.max()))[0]
     n_dimples = len(big)
     main = labels == np.argmax(sizes)
     main &= dimple
@@ -155,9 +178,9 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
         # The undeformed rest of the shell is centred opposite the depression: robust for any
         # depth (the depressed vertices' own centroid flips for caps deeper than ~60 deg).
         u = (x[~dimple] - c) / np.linalg.norm(x[~dimple] - c, axis=1, keepdims=True)
-        axis = -u.mean(0)
+        axis = -(wa[~dimple, None] * u).sum(0)
     else:
-        axis = (x[main] - c).mean(0)
+        axis = (wa[main, None] * (x[main] - c)).sum(0)
     axis, e1, e2 = axis_frame(axis)
     q = x - c
     z = q @ axis
@@ -312,7 +335,11 @@ def _rim_curve(x, faces, edges, c, frame, dimple, face_curvature):
         band_faces = np.nonzero(in_band[faces].all(1))[0]
         fc = x[faces[band_faces]].mean(1) - c
         f_phi = np.arctan2(fc @ e2, fc @ e1)
-        w = (np.ones(len(band_faces)) if face_curvature is None else face_curvature[band_faces].clip(0) ** 2)
+        # Weights: face area (a refined band has more, smaller faces) times the squared convex curvature.
+        w = 0.5 * np.linalg.norm(np.cross(x[faces[band_faces, 1]] - x[faces[band_faces, 0]],
+                                          x[faces[band_faces, 2]] - x[faces[band_faces, 0]]), axis=1)
+        if face_curvature is not None:
+            w = w * face_curvature[band_faces].clip(0) ** 2
         bins = ((f_phi + np.pi) / (2 * np.pi) * nb).astype(int) % nb
         wsum = np.bincount(bins, weights=w, minlength=nb)
         if (wsum > 0).sum() >= 8 or extra == 6:
