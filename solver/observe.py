@@ -126,7 +126,10 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
     # the seed and the scale follow the dimple; docs/observe.md "Locally refined meshes").
     wa = vertex_areas(x, faces)
     if x_rest is not None:
-        n0 = x_rest - x_rest.mean(0)
+        # Rest normals from the rest sphere's centre (fitted: the vertices' mean is pulled toward a
+        # refined region, which tilts every n0 and fits the outer sphere off-centre).
+        c0, _ = _fit_sphere(x_rest, vertex_areas(x_rest, faces))
+        n0 = x_rest - c0
         n0 /= np.linalg.norm(n0, axis=1, keepdims=True)
         moved = np.linalg.norm(x - x_rest, axis=1)
         outer = moved <= _weighted_quantile(moved, wa, 0.4)
@@ -142,7 +145,7 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
             n_rot = n0 @ Q.T
             return np.einsum("ij,ij->i", x - c - R * n_rot, n_rot)
     else:
-        r = np.linalg.norm(x - x.mean(0), axis=1)
+        r = np.linalg.norm(x - wa @ x, axis=1)  # from the surface's centroid (area-weighted)
         outer = r >= _weighted_quantile(r, wa, 0.6)
         rounds = 3
 
