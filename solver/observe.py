@@ -1,7 +1,9 @@
 """Shape observables of a deflated shell (Quilliet 2012, secs. 4.1-4.2): state, dimple axis, rim,
 depth, folds W.
 
-Pure functions of the current positions and the mesh. Method (docs/observe.md):
+Pure functions of the current positions and the mesh. Every statistic over vertices is weighted by
+the vertex's area (vertex_areas), so that a locally refined mesh reads as the same surface as a
+uniform one (docs/observe.md "Locally refined meshes"). Method (docs/observe.md):
 - a sphere is fitted to the outer (undeformed) part; vertices well inside it form the
   depressed region (with the rest positions: moved inward along their rest normal by more
   than delta; without: r < R_fit - delta), split into connected components
