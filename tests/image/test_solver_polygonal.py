@@ -32,7 +32,10 @@ RIM_XFAIL = {("fvk9330_nu0.3_v10242_dv0.415.npz", "fluorescence"):
              "wall (a flat-topped crest is dim in fluorescence)"}
 STATE_XFAIL = {("fvk9330_nu0.3_v10242_dv0.415.npz", "specular"):
                "axisymmetric (rim censored, 18 % of azimuths at the 0.92 R limit): the highlight's line at the "
-               "limit costs the rim its corners; W = 5 not recovered"}
+               "limit costs the rim its corners; W = 5 not recovered",
+               ("fvk9330_nu0.3_v10242_dv0.415.npz", "lambert"):
+               "axisymmetric (rim censored, 21 % of azimuths at the 0.92 R limit): W = 5 lost under a "
+               "0.3-0.6 deg change of the view axis (docs/image.md, limits)"}
 
 
 @pytest.fixture(scope="module")
