@@ -4,6 +4,7 @@ level by level and relaxed at the same volume.
     python benchmarks/resolved_w.py                # every level not stored yet, up to --levels
     python benchmarks/resolved_w.py --levels 3     # up to level 3
     python benchmarks/resolved_w.py --table        # the stored levels only
+    python benchmarks/resolved_w.py --reobserve    # read the stored levels again with this observer
 
 Level 0: the deflation of the 2,562-vertex icosphere at fvk 6.06e4, nu 0.5 (d/R 0.0122) to
 dV/V 0.6 (``simulate`` into benchmarks/resolved_w/deflation/, resumed from its checkpoint when
@@ -21,6 +22,11 @@ and ends the study. A finished level is stored as ``levelL.npz`` (positions, and
 on level L - 1's mesh, from which the mesh chain is rebuilt: refine.refine is deterministic) and
 ``levelL.json`` (the figures, the npz's sha256, seed, versions, settings); a stored level whose
 npz does not match its checksum is refused, not used.
+
+A stored level's state and W are those of the observer at the time it ran; ``--reobserve`` reads
+every stored level's positions again with the installed observer and stores that reading beside
+the original one (``reobserved`` in the level's JSON, with the solver version and date); the table
+shows the latest reading.
 """
 
 from __future__ import annotations
@@ -192,6 +198,37 @@ def run_level(level: int, max_vertices: int):
                                           "relax_seconds", "peak_rss_mb")}))
 
 
+OBSERVED_FIELDS = ("state", "folds", "folds_candidate", "fold_snr", "rim_angle_rad", "depth_over_r",
+                   "folds_sd", "p_polygonal")
+
+
+def reobserve(max_level: int):
+    """Read every stored, finished level up to ``max_level`` with the installed observer and store
+    the reading in its JSON under ``reobserved`` (the run's own reading is kept)."""
+    from shellinfer.solver import __version__
+    from shellinfer.solver.deflate import observe
+    from shellinfer.solver.material import Material
+    from shellinfer.solver.model import model_on
+
+    levels = [lv for lv in range(max_level + 1) if (stored(lv) or {}).get("finished")]
+    if not levels:
+        return
+    meshes = mesh_chain(max(levels))
+    mat = Material(FVK, NU)
+    for lv in levels:
+        ob = observe(model_on(mat, meshes[lv].geometry), _load_arrays(lv)["x"])
+        reading = {k: (v if isinstance(v, str) else float(v) if isinstance(v, float) else int(v))
+                   for k, v in ((k, getattr(ob, k)) for k in OBSERVED_FIELDS)}
+        js = _paths(lv)[1]
+        meta = json.loads(js.read_text())
+        meta["reobserved"] = dict(reading, solver_version=__version__, date=time.strftime("%Y-%m-%d"))
+        tmp = js.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(meta, indent=1) + "\n")
+        os.replace(tmp, js)
+        print(f"level {lv}: {reading['state']} W {reading['folds']} (run: {meta['state']} W {meta['folds']}), "
+              f"rim {reading['rim_angle_rad']:.2f} rad, depth {reading['depth_over_r']:.2f} R")
+
+
 # -- the table --------------------------------------------------------------------------------------
 COLUMNS = (("level", "level", "d"), ("vertices", "vertices", "d"), ("min edge/sqrt(dR)", "min_edge_over_sqrt_dr", ".2f"),
            ("E (kappa)", "energy_total", ".3f"), ("dE/E", "energy_change", "+.2%"),
@@ -209,6 +246,8 @@ def table(levels: list[dict]) -> str:
     next level."""
     from shellinfer.solver.refine import RESOLVED_HINGE_DEG, Resolution
 
+    # the latest reading of each level (a re-observation where there is one)
+    levels = [dict(m, **{k: v for k, v in m.get("reobserved", {}).items() if k in OBSERVED_FIELDS}) for m in levels]
     rows = []
     for i, m in enumerate(levels):
         m = dict(m)
@@ -237,6 +276,8 @@ def main():
     ap.add_argument("--level-timeout", type=float, default=1200.0, help="seconds allowed per level (default 1200)")
     ap.add_argument("--max-vertices", type=int, default=200000, help="no level with more vertices (default 200000)")
     ap.add_argument("--table", action="store_true", help="print the stored levels only")
+    ap.add_argument("--reobserve", action="store_true",
+                    help="read the stored levels again with the installed observer, then print the table")
     ap.add_argument("--level", type=int, default=None, help=argparse.SUPPRESS)  # one level, in this process
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
@@ -246,7 +287,9 @@ def main():
     if args.level is not None:
         run_level(args.level, args.max_vertices)
         return
-    if not args.table:
+    if args.reobserve:
+        reobserve(args.levels)
+    elif not args.table:
         for level in range(args.levels + 1):
             meta = stored(level)
             if meta is not None:
