@@ -118,10 +118,19 @@ class ReferenceGeometry:
 
     def vertex_areas(self, x: np.ndarray | None = None) -> np.ndarray:
         """Barycentric vertex areas (1/3 of adjacent faces), for force densities."""
-        x = self.x0 if x is None else x
-        f = self.faces
-        area = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
-        return np.bincount(f.ravel(), weights=np.repeat(area / 3.0, 3), minlength=len(x))
+        return barycentric_vertex_areas(self.x0 if x is None else x, self.faces)
+
+
+def face_areas(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area of each triangle of ``faces`` at positions ``x``."""
+    f = np.asarray(faces)
+    return 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+
+
+def barycentric_vertex_areas(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Each vertex's barycentric area: a third of the area of every face it belongs to."""
+    f = np.asarray(faces)
+    return np.bincount(f.ravel(), weights=np.repeat(face_areas(x, f) / 3.0, 3), minlength=len(x))
 
 
 def connectivity(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

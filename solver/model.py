@@ -16,7 +16,7 @@ import scipy.sparse as sp
 from .energy import bending, cotangent, stretching, volume
 from .energy.quadform import rest_metric, trace_vectors
 from .material import Material
-from .mesh import ReferenceGeometry, build_reference
+from .mesh import ReferenceGeometry, build_reference, face_areas
 
 try:  # compiled scatter-add: half of np.bincount's time over the 6.6M local entries (10,242 vertices)
     import numba
@@ -70,7 +70,7 @@ class ShellModel:
         e_s = stretching.energy(x, faces, self.alpha0, self.C_stretch)
         e_k = bending.energy(x, g.stencil, self.s0, self.K_bend, self.hinge)
         c = bending.mean_curvature(x, g.stencil, faces)
-        area = 0.5 * np.linalg.norm(np.cross(x[faces[:, 1]] - x[faces[:, 0]], x[faces[:, 2]] - x[faces[:, 0]]), axis=1)
+        area = face_areas(x, faces)
         m = self.material
         e_b = float(0.5 * m.bending_modulus * np.sum(area * (c - m.spontaneous_curvature_eff) ** 2))
         e_surf = float(m.surface_tension_eff * area.sum())

@@ -35,7 +35,7 @@ from scipy.sparse.csgraph import connected_components
 
 from .energy import bending
 from .energy.volume import volume as enclosed_volume
-from .mesh import axis_frame, connectivity, folded_edge_count, hinge_angles
+from .mesh import axis_frame, barycentric_vertex_areas, connectivity, face_areas, folded_edge_count, hinge_angles
 from .rim_corners import RimCorners, count_rim_corners
 
 #: Levels (times 1/R) of the vertex mean curvature whose level sets outline the depression: between
@@ -77,9 +77,7 @@ def vertex_areas(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Barycentric vertex areas (a third of each incident face's area), normalised to sum 1: the
     weights of every statistic over vertices, so that a mesh refined locally (vertices crowded into
     the dimple, refine.py) is read as the same surface as a uniform one."""
-    f = np.asarray(faces)
-    a = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
-    w = np.bincount(f.ravel(), weights=np.repeat(a / 3.0, 3), minlength=len(x))
+    w = barycentric_vertex_areas(x, faces)
     return w / w.sum()
 
 
@@ -90,11 +88,14 @@ def _weighted_quantile(v: np.ndarray, w: np.ndarray, q: float) -> float:
     return float(v[order][min(int(np.searchsorted(cw, q * cw[-1])), len(v) - 1)])
 
 
-def _fit_sphere(p: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, float]:
-    """Algebraic least-squares sphere |p|^2 = 2 c.p + (R^2 - |c|^2), each point weighted by w (its area)."""
-    sw = np.sqrt(w)[:, None]
-    A = np.column_stack([2 * p, np.ones(len(p))]) * sw
-    b = (p**2).sum(1) * sw[:, 0]
+def fit_sphere(p: np.ndarray, w: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Algebraic least-squares sphere |p|^2 = 2 c.p + (R^2 - |c|^2): (centre, radius), each point
+    weighted by w (its area) when given."""
+    A = np.column_stack([2 * p, np.ones(len(p))])
+    b = (p**2).sum(1)
+    if w is not None:
+        sw = np.sqrt(w)
+        A, b = A * sw[:, None], b * sw
     sol, *_ = np.linalg.lstsq(A, b, rcond=None)
     c = sol[:3]
     return c, float(np.sqrt(sol[3] + c @ c))
@@ -130,7 +131,7 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
     if x_rest is not None:
         # Rest normals from the rest sphere's centre (fitted: the vertices' mean is pulled toward a
         # refined region, which tilts every n0 and fits the outer sphere off-centre).
-        c0, _ = _fit_sphere(x_rest, vertex_areas(x_rest, faces))
+        c0, _ = fit_sphere(x_rest, vertex_areas(x_rest, faces))
         n0 = x_rest - c0
         n0 /= np.linalg.norm(n0, axis=1, keepdims=True)
         moved = np.linalg.norm(x - x_rest, axis=1)
@@ -154,7 +155,7 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
         def residual(c, R, outer):  # distance from the outer sphere
             return np.linalg.norm(x - c, axis=1) - R
     for _ in range(rounds):
-        c, R = _fit_sphere(x[outer], wa[outer])
+        c, R = fit_sphere(x[outer], wa[outer])
         resid = residual(c, R, outer)
         scale = 1.4826 * _weighted_quantile(np.abs(resid[outer]), wa[outer], 0.5) + 1e-12
         outer = np.abs(resid) < max(4 * scale, 1e-4)
@@ -341,8 +342,7 @@ def _rim_curve(x, faces, edges, c, frame, dimple, face_curvature):
         fc = x[faces[band_faces]].mean(1) - c
         f_phi = np.arctan2(fc @ e2, fc @ e1)
         # Weights: face area (a refined band has more, smaller faces) times the squared convex curvature.
-        w = 0.5 * np.linalg.norm(np.cross(x[faces[band_faces, 1]] - x[faces[band_faces, 0]],
-                                          x[faces[band_faces, 2]] - x[faces[band_faces, 0]]), axis=1)
+        w = face_areas(x, faces[band_faces])
         if face_curvature is not None:
             w = w * face_curvature[band_faces].clip(0) ** 2
         bins = ((f_phi + np.pi) / (2 * np.pi) * nb).astype(int) % nb

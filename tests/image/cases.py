@@ -48,13 +48,3 @@ def single_case(seed: int, state: str, *, shading: str | None = None, size=(360,
     img, truth = render_field([(shp, (x, y), r)], size, shading=shading, camera=random_camera(rng, bits),
                               rng=rng, shade_kw=kw)
     return img, truth[0], shading
-
-
-def fit_sphere(p):
-    """Algebraic least-squares sphere |p|^2 = 2 c.p + (R^2 - |c|^2): (centre, radius). The tests' own copy
-    (the solver's observer keeps a private, weighted one)."""
-    A = np.column_stack([2 * p, np.ones(len(p))])
-    b = (p ** 2).sum(1)
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
-    c = sol[:3]
-    return c, float(np.sqrt(sol[3] + c @ c))

@@ -15,8 +15,7 @@ import numpy as np
 import pytest
 from shellinfer.solver.energy import bending
 from shellinfer.solver.mesh import build_reference
-from cases import fit_sphere
-from shellinfer.solver.observe import observe_shape
+from shellinfer.solver.observe import fit_sphere, observe_shape
 
 from shellinfer.image import measure_array
 from shellinfer.image import synthetic as syn
