@@ -5,6 +5,9 @@ level by level and relaxed at the same volume.
     python benchmarks/resolved_w.py --levels 3     # up to level 3
     python benchmarks/resolved_w.py --table        # the stored levels only
     python benchmarks/resolved_w.py --reobserve    # read the stored levels again with this observer
+    python benchmarks/resolved_w.py --series area  # the same state again, into resolved_w/area/
+    python benchmarks/resolved_w.py --start 5      # a W = 5 start, into resolved_w/start_w5/
+    python benchmarks/resolved_w.py --starts       # the table of every start's levels
 
 Level 0: the deflation of the 2,562-vertex icosphere at fvk 6.06e4, nu 0.5 (d/R 0.0122) to
 dV/V 0.6 (``simulate`` into benchmarks/resolved_w/deflation/, resumed from its checkpoint when
@@ -22,6 +25,14 @@ and ends the study. A finished level is stored as ``levelL.npz`` (positions, and
 on level L - 1's mesh, from which the mesh chain is rebuilt: refine.refine is deterministic) and
 ``levelL.json`` (the figures, the npz's sha256, seed, versions, settings); a stored level whose
 npz does not match its checksum is refused, not used.
+
+A series is one start and its levels, stored in one folder: the deflation's state in
+resolved_w/ itself (the first series, marked with the observer of solver 0.8.0) or in a named
+subfolder (``--series NAME``: the same state refined again with the installed observer's marks);
+``--start W`` (folder start_wW): level 0 is a Pogorelov cap of the same volume with its opening
+angle modulated into W lobes (protocol.pogorelov_cap, amplitude --amplitude, about the
+deflation's hold axis) relaxed on the 2,562-vertex mesh with the dimple held there, and each
+level L >= 1 refines that start's own level L - 1 by the same rules.
 
 A stored level's state and W are those of the observer at the time it ran; ``--reobserve`` reads
 every stored level's positions again with the installed observer and stores that reading beside
@@ -41,7 +52,7 @@ import resource
 import subprocess
 import sys
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -49,18 +60,47 @@ import numpy as np
 HERE = Path(__file__).resolve().parent / "resolved_w"
 FVK, NU, VERTICES, DV = 6.06e4, 0.5, 2562, 0.6
 SEED = 0
+#: Lobe amplitude of a W start's opening angle, theta0 (1 + a cos(W phi)) (tests/solver/test_fold_probe.py's).
+START_AMPLITUDE = 0.06
 
 log = logging.getLogger("resolved_w")
 
 
+@dataclass(frozen=True)
+class Series:
+    """One start and the folder its levels are stored in: ``start`` None is the deflation's state,
+    W a Pogorelov cap with W lobes of amplitude ``amplitude``; ``name`` "" the first series
+    (resolved_w/ itself)."""
+
+    name: str = ""
+    start: int | None = None
+    amplitude: float = START_AMPLITUDE
+
+    @property
+    def folder(self) -> Path:
+        return HERE / self.name if self.name else HERE
+
+    def args(self) -> list[str]:
+        """The command-line options that name this series (for a level's own process)."""
+        out = ["--series", self.name] if self.name else []
+        return out + ([] if self.start is None else ["--start", str(self.start), "--amplitude", repr(self.amplitude)])
+
+
+def series_of(name: str | None, start: int | None, amplitude: float) -> Series:
+    """The series the command line names (a start's default folder start_wW)."""
+    if start is not None and start < 3:
+        raise SystemExit("--start: W >= 3 (the paper's polygonal states)")
+    return Series(name if name is not None else ("" if start is None else f"start_w{start}"), start, amplitude)
+
+
 # -- stored levels ------------------------------------------------------------------------------
-def _paths(level: int) -> tuple[Path, Path]:
-    return HERE / f"level{level}.npz", HERE / f"level{level}.json"
+def _paths(level: int, series: Series = Series()) -> tuple[Path, Path]:
+    return series.folder / f"level{level}.npz", series.folder / f"level{level}.json"
 
 
-def stored(level: int) -> dict | None:
+def stored(level: int, series: Series = Series()) -> dict | None:
     """The stored figures of a level (None: not run), its npz checked against the checksum."""
-    npz, js = _paths(level)
+    npz, js = _paths(level, series)
     if not js.exists():
         return None
     meta = json.loads(js.read_text())
@@ -71,8 +111,8 @@ def stored(level: int) -> dict | None:
     return meta
 
 
-def _save(level: int, arrays: dict, meta: dict):
-    npz, js = _paths(level)
+def _save(level: int, arrays: dict, meta: dict, series: Series = Series()):
+    npz, js = _paths(level, series)
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     data = buf.getvalue()
@@ -81,9 +121,9 @@ def _save(level: int, arrays: dict, meta: dict):
                              indent=1) + "\n")
 
 
-def _load_arrays(level: int) -> dict:
-    stored(level)  # checksum
-    with np.load(_paths(level)[0]) as z:
+def _load_arrays(level: int, series: Series = Series()) -> dict:
+    stored(level, series)  # checksum
+    with np.load(_paths(level, series)[0]) as z:
         return {k: np.array(z[k]) for k in z.files}
 
 
@@ -102,14 +142,14 @@ def deflated_state():
     return load_checkpoint(out / "checkpoint.npz").state, json.loads(summary.read_text())
 
 
-def mesh_chain(level: int):
-    """The labelled mesh of every level up to ``level`` (rebuilt from the stored marks)."""
+def mesh_chain(level: int, series: Series = Series()):
+    """The labelled mesh of every level up to ``level`` (rebuilt from the series' stored marks)."""
     from shellinfer.solver.mesh import build_reference
     from shellinfer.solver.refine import adaptive_mesh, refine
 
     meshes = [adaptive_mesh(build_reference(VERTICES))]
     for lv in range(1, level + 1):
-        a = _load_arrays(lv)
+        a = _load_arrays(lv, series)
         marked = np.unpackbits(a["marked"], count=len(meshes[-1].geometry.faces)).astype(bool)
         meshes.append(refine(meshes[-1], marked).fine)
         if meshes[-1].n_vertices != len(a["x"]):
@@ -139,12 +179,52 @@ def _figures(model, eq, solver, ob_record) -> dict:
                 factorizations=int(c["factorizations"]), factor_seconds=float(c["factor_seconds"]))
 
 
-def run_level(level: int, max_vertices: int):
-    """Compute one level in this process and store it."""
+def start_positions(geometry, axis: np.ndarray, folds: int, amplitude: float, dv: float) -> np.ndarray:
+    """A W-fold start at dV/V ``dv``: the rest sphere with a Pogorelov cap of that volume whose
+    opening angle is modulated into ``folds`` lobes (protocol.pogorelov_cap; spin 0), projected
+    onto the volume exactly (the lobes make the cap's volume approximate)."""
+    from shellinfer.solver.deflate import pogorelov_cap
+    from shellinfer.solver.model import model_on
+    from shellinfer.solver.material import Material
+
+    model = model_on(Material(FVK, NU), geometry)
+    v_t = model.volume0 * (1.0 - dv)
+    return model.project_volume(pogorelov_cap(geometry.x0, axis, model.volume0 - v_t, folds, amplitude), v_t)
+
+
+def _relax_level0(mat, mesh, state0, series: Series, settings, rng):
+    """Level 0 on the 2,562-vertex mesh: the deflation's last equilibrium re-solved (its inertia),
+    or a W start relaxed with the dimple held about the deflation's hold axis."""
+    from shellinfer.solver.model import model_on
+    from shellinfer.solver.newton import Continuation, NewtonSolver, find_equilibrium
+
+    model = model_on(mat, mesh.geometry)
+    solver = NewtonSolver(model, settings.newton)
+    v_t = model.volume0 * (1.0 - state0.dv)
+    axis = None if state0.hold_axis is None else np.asarray(state0.hold_axis, float)
+    if series.start is None:
+        x = state0.x_last
+    else:
+        x = start_positions(mesh.geometry, axis, series.start, series.amplitude, state0.dv)
+    hold = None if axis is None else solver.hold_at(x, axis)
+    eq, _ = find_equilibrium(solver, x, v_t, Continuation(hold=hold), rng)
+    return model, solver, eq
+
+
+def _coarse_state(level: int, series: Series, state0):
+    """The positions a level starts from: level L - 1's relaxed state (the first series' level 1
+    starts from the deflation's own equilibrium, as when it ran)."""
+    if level == 1 and series.start is None and not series.name:
+        return state0.x_last
+    return _load_arrays(level - 1, series)["x"]
+
+
+def run_level(level: int, max_vertices: int, series: Series = Series()):
+    """Compute one level of a series in this process and store it."""
     from shellinfer.solver.deflate import DeflationSettings, _record, observe, relax_refined
     from shellinfer.solver.material import Material
     from shellinfer.solver.model import model_on
-    from shellinfer.solver.newton import Continuation, NewtonSolver, find_equilibrium
+    from shellinfer.solver.newton import NewtonSolver
     from shellinfer.solver.refine import RefineSettings, deflation_marks, refine
     from shellinfer.solver.simulate import versions
 
@@ -156,21 +236,19 @@ def run_level(level: int, max_vertices: int):
     rs = RefineSettings(max_levels=max(level, 1), max_vertices=max_vertices)
     settings = DeflationSettings(dv_max=DV, seed=SEED, refine=rs)
     clock = lambda: time.perf_counter() - t0  # noqa: E731
-    meta = dict(level=level, fvk=FVK, poisson=NU, d_over_r=mat.d_over_r, dv_over_v=state0.dv, seed=SEED,
-                bending="koiter", refine=asdict(rs), newton=asdict(settings.newton), versions=versions(), deflation_steps=len(state0.records),
-                deflation_wall_seconds=summary["wall_seconds"])
-    meshes = mesh_chain(max(level - 1, 0))
+    meta = dict(level=level, series=series.name, start_folds=series.start,
+                start_amplitude=None if series.start is None else series.amplitude,
+                hold_axis=None if state0.hold_axis is None else [float(v) for v in state0.hold_axis],
+                fvk=FVK, poisson=NU, d_over_r=mat.d_over_r, dv_over_v=state0.dv, seed=SEED,
+                bending="koiter", refine=asdict(rs), newton=asdict(settings.newton), versions=versions(),
+                commit=_commit(), deflation_steps=len(state0.records), deflation_wall_seconds=summary["wall_seconds"])
+    meshes = mesh_chain(max(level - 1, 0), series)
     if level == 0:
-        model = model_on(mat, meshes[0].geometry)
-        solver = NewtonSolver(model, settings.newton)
-        x = state0.x_last
-        v_t = model.volume0 * (1.0 - state0.dv)
-        hold = None if state0.hold_axis is None else solver.hold_at(x, state0.hold_axis)
         t1 = time.perf_counter()
-        eq, _ = find_equilibrium(solver, x, v_t, Continuation(hold=hold), rng)
+        model, solver, eq = _relax_level0(mat, meshes[0], state0, series, settings, rng)
         marked = None
     else:
-        x_prev = _load_arrays(level - 1)["x"] if level > 1 else state0.x_last
+        x_prev = _coarse_state(level, series, state0)
         coarse = model_on(mat, meshes[-1].geometry)
         state = replace(state0, x_last=x_prev, x_prev=None, continuation=None, mesh=meshes[-1])
         masks = deflation_marks(meshes[-1], x_prev, rs, observe(coarse, x_prev))
@@ -193,33 +271,42 @@ def run_level(level: int, max_vertices: int):
         arrays["marked"] = np.packbits(marked)
     if not eq.converged:
         meta["note"] = "not converged: stored for inspection, not a result"
-    _save(level, arrays, meta)
-    print(json.dumps({k: meta[k] for k in ("level", "vertices", "energy_total", "folds", "stable", "newton_iterations",
-                                          "relax_seconds", "peak_rss_mb")}))
+    _save(level, arrays, meta, series)
+    print(json.dumps({k: meta[k] for k in ("level", "series", "vertices", "energy_total", "folds", "stable",
+                                          "newton_iterations", "relax_seconds", "peak_rss_mb")}))
+
+
+def _commit() -> str | None:
+    """The checkout's commit (the live tree's: uncommitted edits are not in it)."""
+    try:
+        return subprocess.run(["git", "-C", str(HERE), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
 
 
 OBSERVED_FIELDS = ("state", "folds", "folds_candidate", "fold_snr", "rim_angle_rad", "depth_over_r",
                    "folds_sd", "p_polygonal")
 
 
-def reobserve(max_level: int):
-    """Read every stored, finished level up to ``max_level`` with the installed observer and store
-    the reading in its JSON under ``reobserved`` (the run's own reading is kept)."""
+def reobserve(max_level: int, series: Series = Series()):
+    """Read every stored, finished level of a series up to ``max_level`` with the installed
+    observer and store the reading in its JSON under ``reobserved`` (the run's own reading is kept)."""
     from shellinfer.solver import __version__
     from shellinfer.solver.deflate import observe
     from shellinfer.solver.material import Material
     from shellinfer.solver.model import model_on
 
-    levels = [lv for lv in range(max_level + 1) if (stored(lv) or {}).get("finished")]
+    levels = [lv for lv in range(max_level + 1) if (stored(lv, series) or {}).get("finished")]
     if not levels:
         return
-    meshes = mesh_chain(max(levels))
+    meshes = mesh_chain(max(levels), series)
     mat = Material(FVK, NU)
     for lv in levels:
-        ob = observe(model_on(mat, meshes[lv].geometry), _load_arrays(lv)["x"])
+        ob = observe(model_on(mat, meshes[lv].geometry), _load_arrays(lv, series)["x"])
         reading = {k: (v if isinstance(v, str) else float(v) if isinstance(v, float) else int(v))
                    for k, v in ((k, getattr(ob, k)) for k in OBSERVED_FIELDS)}
-        js = _paths(lv)[1]
+        js = _paths(lv, series)[1]
         meta = json.loads(js.read_text())
         meta["reobserved"] = dict(reading, solver_version=__version__, date=time.strftime("%Y-%m-%d"))
         tmp = js.with_suffix(".json.tmp")
@@ -246,8 +333,7 @@ def table(levels: list[dict]) -> str:
     next level."""
     from shellinfer.solver.refine import RESOLVED_HINGE_DEG, Resolution
 
-    # the latest reading of each level (a re-observation where there is one)
-    levels = [dict(m, **{k: v for k, v in m.get("reobserved", {}).items() if k in OBSERVED_FIELDS}) for m in levels]
+    levels = [latest(m) for m in levels]
     rows = []
     for i, m in enumerate(levels):
         m = dict(m)
@@ -270,12 +356,63 @@ def table(levels: list[dict]) -> str:
     return head + "\n" + "\n".join(rows)
 
 
+def latest(meta: dict) -> dict:
+    """A level's figures with its latest observer reading (a re-observation where there is one)."""
+    return dict(meta, **{k: v for k, v in meta.get("reobserved", {}).items() if k in OBSERVED_FIELDS})
+
+
+def starts_table(max_level: int) -> str:
+    """Markdown table of every start's stored levels (folders start_w*): per level the energy,
+    the stability, the W read back and the vertices."""
+    folders = sorted(HERE.glob("start_w*"), key=lambda p: int(p.name[len("start_w"):]))
+    head = "| start W | " + " | ".join(f"level {lv}: E (kappa), stable, W, vertices" for lv in range(max_level + 1))
+    rows = [head + " |", "|" + " --- |" * (max_level + 2)]
+    for f in folders:
+        series = Series(f.name, int(f.name[len("start_w"):]))
+        cells = []
+        for lv in range(max_level + 1):
+            m = stored(lv, series)
+            if m is None or not m.get("finished"):
+                cells.append("-" if m is None else f"did not finish in {m.get('timeout_s')} s")
+                continue
+            m = latest(m)
+            w = f"{m['state']} {m['folds']}" if m["state"] == "polygonal" else m["state"]
+            cells.append(f"{m['energy_total']:.2f}, {m['stable']}, {w}, {m['vertices']}")
+        rows.append(f"| {series.start} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def run_levels(levels: int, series: Series, max_vertices: int, timeout: float):
+    """Every level of a series not stored yet, each in its own process; one that does not finish
+    within ``timeout`` is recorded as such and ends the series."""
+    series.folder.mkdir(parents=True, exist_ok=True)
+    for level in range(levels + 1):
+        meta = stored(level, series)
+        if meta is not None:
+            if not meta.get("finished"):
+                return  # did not fit: the study stops there
+            continue
+        cmd = [sys.executable, __file__, "--level", str(level), "--max-vertices", str(max_vertices)] + series.args()
+        try:
+            subprocess.run(cmd, check=True, timeout=timeout)
+        except subprocess.TimeoutExpired:
+            _paths(level, series)[1].write_text(json.dumps(dict(level=level, finished=False, timeout_s=timeout,
+                                                                load_average=os.getloadavg()[0])) + "\n")
+            print(f"level {level} did not finish within {timeout:.0f} s: the series stops there")
+            return
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--levels", type=int, default=3, help="highest level to compute (default 3)")
     ap.add_argument("--level-timeout", type=float, default=1200.0, help="seconds allowed per level (default 1200)")
     ap.add_argument("--max-vertices", type=int, default=200000, help="no level with more vertices (default 200000)")
+    ap.add_argument("--series", default=None, help="store the levels in resolved_w/SERIES (default: resolved_w/, "
+                                                   "or start_wW with --start)")
+    ap.add_argument("--start", type=int, default=None, metavar="W", help="level 0 a W-lobed Pogorelov cap at dV/V 0.6")
+    ap.add_argument("--amplitude", type=float, default=START_AMPLITUDE, help="lobe amplitude of --start")
     ap.add_argument("--table", action="store_true", help="print the stored levels only")
+    ap.add_argument("--starts", action="store_true", help="print the table of every start's stored levels")
     ap.add_argument("--reobserve", action="store_true",
                     help="read the stored levels again with the installed observer, then print the table")
     ap.add_argument("--level", type=int, default=None, help=argparse.SUPPRESS)  # one level, in this process
@@ -283,29 +420,21 @@ def main():
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     for name in ("shellinfer.solver.newton", "shellinfer.solver.linalg"):
         logging.getLogger(name).setLevel(logging.WARNING)
-    HERE.mkdir(exist_ok=True)
+    series = series_of(args.series, args.start, args.amplitude)
     if args.level is not None:
-        run_level(args.level, args.max_vertices)
+        run_level(args.level, args.max_vertices, series)
+        return
+    if args.starts:
+        print(f"fvk {FVK:g}, nu {NU:g}, dV/V {DV}, W starts of amplitude {args.amplitude:g} (seed {SEED})")
+        print(starts_table(args.levels))
         return
     if args.reobserve:
-        reobserve(args.levels)
+        reobserve(args.levels, series)
     elif not args.table:
-        for level in range(args.levels + 1):
-            meta = stored(level)
-            if meta is not None:
-                if not meta.get("finished"):
-                    break  # did not fit: the study stops there
-                continue
-            cmd = [sys.executable, __file__, "--level", str(level), "--max-vertices", str(args.max_vertices)]
-            try:
-                subprocess.run(cmd, check=True, timeout=args.level_timeout)
-            except subprocess.TimeoutExpired:
-                _paths(level)[1].write_text(json.dumps(dict(level=level, finished=False, timeout_s=args.level_timeout,
-                                                            load_average=os.getloadavg()[0])) + "\n")
-                print(f"level {level} did not finish within {args.level_timeout:.0f} s: the study stops there")
-                break
-    levels = [m for m in (stored(lv) for lv in range(args.levels + 1)) if m is not None]
-    print(f"fvk {FVK:g}, nu {NU:g}, dV/V {DV}, from {VERTICES} vertices (seed {SEED})")
+        run_levels(args.levels, series, args.max_vertices, args.level_timeout)
+    levels = [m for m in (stored(lv, series) for lv in range(args.levels + 1)) if m is not None]
+    print(f"fvk {FVK:g}, nu {NU:g}, dV/V {DV}, from {VERTICES} vertices (seed {SEED}), series "
+          f"{series.name or '(first)'}, start {'the deflation' if series.start is None else f'W {series.start}'}")
     print(table(levels))
 
 
