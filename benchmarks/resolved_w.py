@@ -179,22 +179,10 @@ def _figures(model, eq, solver, ob_record) -> dict:
                 factorizations=int(c["factorizations"]), factor_seconds=float(c["factor_seconds"]))
 
 
-def start_positions(geometry, axis: np.ndarray, folds: int, amplitude: float, dv: float) -> np.ndarray:
-    """A W-fold start at dV/V ``dv``: the rest sphere with a Pogorelov cap of that volume whose
-    opening angle is modulated into ``folds`` lobes (protocol.pogorelov_cap; spin 0), projected
-    onto the volume exactly (the lobes make the cap's volume approximate)."""
-    from shellinfer.solver.deflate import pogorelov_cap
-    from shellinfer.solver.model import model_on
-    from shellinfer.solver.material import Material
-
-    model = model_on(Material(FVK, NU), geometry)
-    v_t = model.volume0 * (1.0 - dv)
-    return model.project_volume(pogorelov_cap(geometry.x0, axis, model.volume0 - v_t, folds, amplitude), v_t)
-
-
 def _relax_level0(mat, mesh, state0, series: Series, settings, rng):
     """Level 0 on the 2,562-vertex mesh: the deflation's last equilibrium re-solved (its inertia),
-    or a W start relaxed with the dimple held about the deflation's hold axis."""
+    or a W start (deflate.lobed_start) relaxed with the dimple held about the deflation's hold axis."""
+    from shellinfer.solver.deflate import lobed_start
     from shellinfer.solver.model import model_on
     from shellinfer.solver.newton import Continuation, NewtonSolver, find_equilibrium
 
@@ -205,7 +193,7 @@ def _relax_level0(mat, mesh, state0, series: Series, settings, rng):
     if series.start is None:
         x = state0.x_last
     else:
-        x = start_positions(mesh.geometry, axis, series.start, series.amplitude, state0.dv)
+        x = lobed_start(model, axis, series.start, series.amplitude, v_t)
     hold = None if axis is None else solver.hold_at(x, axis)
     eq, _ = find_equilibrium(solver, x, v_t, Continuation(hold=hold), rng)
     return model, solver, eq

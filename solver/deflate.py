@@ -41,7 +41,7 @@ from .state import DeflationState, restore_solver, snapshot
 
 # Re-exported: the protocol's actions lived here before protocol.py.
 __all__ = ["DeflationSettings", "DeflationState", "advance", "deflate", "initial_state", "resumed_state",
-           "refine_mesh", "relax_refined", "model_of_state",
+           "refine_mesh", "relax_refined", "model_of_state", "lobed_start",
            "buckled_start", "mirror_buckled", "observe", "pogorelov_cap", "probe_folds", "release_hold",
            "on_spherical_branch", "transitions"]
 
@@ -343,6 +343,15 @@ def model_of_state(model: ShellModel, state: DeflationState) -> ShellModel:
     if len(state.x_last) != g.n_vertices:
         raise CheckpointError(f"the state has {len(state.x_last)} positions for a {g.n_vertices}-vertex mesh")
     return model_on(model.material, g, model.bending_form)
+
+
+def lobed_start(model: ShellModel, axis: np.ndarray, folds: int, amplitude: float, v_target: float) -> np.ndarray:
+    """A start with ``folds`` = W folds at volume ``v_target`` (issue 23's W = 3..10 states at one
+    volume): the rest sphere with Pogorelov's mirrored cap of that volume deficit about ``axis``,
+    its opening angle modulated as theta0 (1 + amplitude cos(W phi)) (protocol.pogorelov_cap,
+    spin 0), projected onto ``v_target`` exactly (the lobes make the cap's volume approximate)."""
+    x = pogorelov_cap(model.geometry.x0, np.asarray(axis, float), model.volume0 - v_target, folds, amplitude)
+    return model.project_volume(x, v_target)
 
 
 def relax_refined(model: ShellModel, solver: NewtonSolver, state: DeflationState, step, settings: DeflationSettings,

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 from shellinfer.solver import refine as R
 from shellinfer.solver import simulate
 from shellinfer.solver.checkpoint import load_checkpoint, save_checkpoint
-from shellinfer.solver.deflate import DeflationSettings, deflate
+from shellinfer.solver.deflate import DeflationSettings, deflate, lobed_start, observe
 from shellinfer.solver.material import Material
 from shellinfer.solver.mesh import build_reference, icosphere, reference_from_mesh
 from shellinfer.solver.model import BENDING_FORMS, build_model, model_on
@@ -260,6 +260,23 @@ def test_resolution_check():
     x[0] = -0.5 * x[0]  # a vertex pushed through the shell: its faces fold
     folded = R.resolution(g, x, 100.0, fine=fine, winding=w)
     assert folded.folded_edges > 0 and not folded.ok
+
+
+@pytest.mark.parametrize("folds", (4, 8))
+def test_a_lobed_start_has_its_folds_at_its_volume(folds):
+    """The W starts of the resolved-W study (deflate.lobed_start: Pogorelov's cap, opening angle
+    modulated into W lobes, amplitude 0.06) at dV/V 0.6 on 2,562 vertices: exactly at the volume,
+    read polygonal with W folds before any relaxation, and a different W is a different shape.
+    (Unrelaxed W 6 and 10 caps read 3 and 9 on this mesh: measured, so not asserted.)"""
+    model = build_model(Material(60600, 0.5), 2562)
+    v_t = 0.4 * model.volume0
+    x = lobed_start(model, AXIS, folds, 0.06, v_t)
+    assert abs(model.volume(x) - v_t) < 1e-12 * model.volume0
+    ob = observe(model, x)
+    assert (ob.state, ob.folds) == ("polygonal", folds)
+    assert np.allclose(ob.axis, AXIS, atol=0.05)
+    other = lobed_start(model, AXIS, folds + 1, 0.06, v_t)
+    assert np.abs(other - x).max() > 0.01
 
 
 @pytest.mark.slow
