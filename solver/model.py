@@ -2,7 +2,7 @@
 
 Total energy E(x) = E_stretch(x) + E_bend(x) (both relative to the rest icosphere; Quilliet
 2012, eq. (6)) and the enclosed volume V(x). Values, gradients (3N,) and sparse Hessians over
-the fixed pattern of ReferenceGeometry, assembled with one scatter-add per call.
+the fixed pattern of ReferenceGeometry, written straight into its CSC data.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .energy import bending, cotangent, stretching, volume
+from .energy import bending, cotangent, fused, stretching, volume
 from .energy.quadform import rest_metric, trace_vectors
 from .material import Material
 from .mesh import ReferenceGeometry, build_reference, face_areas
@@ -96,46 +96,25 @@ class ShellModel:
         return x
 
     # -- derivatives ------------------------------------------------------------
-    def _scatter_vec(self, local18: np.ndarray) -> np.ndarray:
-        g = self.geometry
-        dof = (3 * g.stencil[:, :, None] + np.arange(3)).reshape(len(g.stencil), 18)
-        return np.bincount(dof.ravel(), weights=local18.ravel(), minlength=g.n_dof)
-
-    def _scatter_mat(self, local18: np.ndarray) -> sp.csc_matrix:
-        g = self.geometry
-        data = _scatter_add(g.hess_scatter, np.ascontiguousarray(local18).reshape(-1), len(g.hess_indices))
-        return sp.csc_matrix((data, g.hess_indices, g.hess_indptr), shape=(g.n_dof, g.n_dof))
+    @functools.cached_property
+    def blocks(self) -> fused.BlockMap:
+        """Where each face stencil's vertex blocks lie in the Hessian data: built once per model,
+        i.e. once per mesh (a refined mesh gets a new model, solver/refine.py)."""
+        return fused.block_map(self.geometry.stencil, self.hess_indptr, self.hess_indices)
 
     def derivatives(self, x: np.ndarray, *, hessian: bool = True):
         """Energy, gradient, volume, volume gradient, and (if asked) the Hessians as
-        ``(E, gE, V, gV, H_E, H_V)``; H_E and H_V share the geometry's fixed pattern."""
+        ``(E, gE, V, gV, H_E, H_V)``; H_E and H_V share the geometry's fixed pattern. One pass
+        over the faces for all of them (energy/fused.py)."""
         g = self.geometry
-        F = len(g.faces)
-        e_s, gs, hs = stretching.energy_grad_hess(x, g.faces, self.alpha0, self.C_stretch, hessian=hessian)
-        e_b, gb, hb = bending.energy_grad_hess(x, g.stencil, self.s0, self.K_bend, hessian=hessian,
-                                               hinge=self.hinge)
-        V, gv, hv = volume.volume_grad_hess(x, g.faces, hessian=hessian)
-        loc = gb.copy()
-        loc[:, :9] += gs
-        gE = self._scatter_vec(loc)
-        locv = np.zeros((F, 18))
-        locv[:, :9] = gv
-        gV = self._scatter_vec(locv)
+        E, gE, V, gV, hE, hV = fused.shell_derivatives(
+            x, g.stencil, self.alpha0, self.C_stretch, self.s0, self.K_bend, self.hinge, self.blocks,
+            len(self.hess_indices), hessian=hessian)
         if not hessian:
-            return e_s + e_b, gE, V, gV, None, None
-        H = hb
-        H[:, :9, :9] += hs
-        HE = self._scatter_mat(H)
-        # The volume Hessian lives on the face's own 9 DOFs: scatter only that block.
-        data = _scatter_add(self._face_scatter, np.ascontiguousarray(hv).reshape(-1), len(g.hess_indices))
-        HV = sp.csc_matrix((data, g.hess_indices, g.hess_indptr), shape=(g.n_dof, g.n_dof))
-        return e_s + e_b, gE, V, gV, HE, HV
-
-    @functools.cached_property
-    def _face_scatter(self) -> np.ndarray:
-        """Positions in the Hessian data of each face's (9, 9) own-vertex block."""
-        F = len(self.geometry.faces)
-        return np.ascontiguousarray(self.geometry.hess_scatter.reshape(F, 18, 18)[:, :9, :9]).ravel()
+            return E, gE, V, gV, None, None
+        shape = (g.n_dof, g.n_dof)
+        return (E, gE, V, gV, sp.csc_matrix((hE, self.hess_indices, self.hess_indptr), shape=shape),
+                sp.csc_matrix((hV, self.hess_indices, self.hess_indptr), shape=shape))
 
 
 @dataclass(frozen=True, eq=False)

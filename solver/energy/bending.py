@@ -119,44 +119,46 @@ def midedge_s_gradient(X, hinge="sin"):
     return s, g
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def assemble_face(K, sigma, gs, hs, dofmap, hessian, G, KG, g, H):
+    """One face from its three hinges' s-gradients gs (3, 12) and s-Hessians hs (3, 12, 12):
+    gradient g (18,) = G^T sigma and, if ``hessian``, H (18, 18) = G^T K G + sum_i sigma_i h_i
+    (the chain rule of E_f = 1/2 ds^T K ds, module docstring), G (3, 18) the hinge gradients on
+    the face stencil's DOFs (dofmap: _DOF). K (3, 3) and sigma = K ds (3,) are the face's; G and
+    KG (3, 18) are scratch."""
+    G[:, :] = 0.0
+    for i in range(3):
+        for a in range(12):
+            G[i, dofmap[i, a]] = gs[i, a]
+    for a in range(18):
+        g[a] = sigma[0] * G[0, a] + sigma[1] * G[1, a] + sigma[2] * G[2, a]
+    if not hessian:
+        return
+    for i in range(3):
+        for a in range(18):
+            KG[i, a] = K[i, 0] * G[0, a] + K[i, 1] * G[1, a] + K[i, 2] * G[2, a]
+    for a in range(18):
+        for b in range(a, 18):
+            H[a, b] = G[0, a] * KG[0, b] + G[1, a] * KG[1, b] + G[2, a] * KG[2, b]
+    for i in range(3):
+        si = sigma[i]
+        for a in range(12):
+            da = dofmap[i, a]
+            for b in range(12):
+                db = dofmap[i, b]
+                if db >= da:
+                    H[da, db] += si * hs[i, a, b]
+    for a in range(18):
+        for b in range(a + 1, 18):
+            H[b, a] = H[a, b]
+
+
 @numba.njit(cache=True, nogil=True)
 def _assemble_faces_into(K, sigma, gs, hs, dofmap, g, H):
-    """H_f = G^T K G + sum_i sigma_i h_i (per face, 18 x 18); gradient G^T sigma."""
-    F = K.shape[0]
-    G = np.zeros((3, 18))
-    KG = np.zeros((3, 18))
-    for f in range(F):
-        G[:, :] = 0.0
-        for i in range(3):
-            for a in range(12):
-                G[i, dofmap[i, a]] = gs[3 * f + i, a]
-        for i in range(3):
-            for a in range(18):
-                acc = 0.0
-                for j in range(3):
-                    acc += K[f, i, j] * G[j, a]
-                KG[i, a] = acc
-        for a in range(18):
-            acc = 0.0
-            for i in range(3):
-                acc += sigma[f, i] * G[i, a]
-            g[f, a] = acc
-            for b in range(a, 18):
-                acc = 0.0
-                for i in range(3):
-                    acc += G[i, a] * KG[i, b]
-                H[f, a, b] = acc
-        for i in range(3):
-            si = sigma[f, i]
-            for a in range(12):
-                da = dofmap[i, a]
-                for b in range(12):
-                    db = dofmap[i, b]
-                    if db >= da:
-                        H[f, da, db] += si * hs[3 * f + i, a, b]
-        for a in range(18):
-            for b in range(a + 1, 18):
-                H[f, b, a] = H[f, a, b]
+    """assemble_face over faces; gs (3F, 12) and hs (3F, 12, 12) face-major."""
+    G, KG = np.zeros((3, 18)), np.zeros((3, 18))
+    for f in range(K.shape[0]):
+        assemble_face(K[f], sigma[f], gs[3 * f:3 * f + 3], hs[3 * f:3 * f + 3], dofmap, True, G, KG, g[f], H[f])
 
 
 def _assemble_faces(K, sigma, gs, hs, dofmap):

@@ -55,65 +55,58 @@ def energy(x, faces, alpha0, C):
     return 0.5 * float(np.einsum("fa,fab,fb->", d, C, d))
 
 
-# Compiled per-face kernel with the Hessian (measured 54 ms -> ~6 ms at 10,242 vertices); the
+@numba.njit(cache=True, nogil=True, inline="always")
+def face_terms(X, alpha0, C, HA, g, H, hessian, J, CJ):
+    """One face, X (9+,) = (x0, x1, x2) flat: returns E_f, fills g (9,) = J^T sigma and, if
+    ``hessian``, H (9, 9) = J^T C J + sum_a sigma_a d2a_a (module docstring; sigma = C delta).
+    alpha0 (3,) and C (3, 3) are the face's; J and CJ (3, 9) are scratch."""
+    a11 = a22 = a12 = 0.0
+    for c in range(3):
+        e1 = X[3 + c] - X[c]
+        e2 = X[6 + c] - X[c]
+        a11 += e1 * e1
+        a22 += e2 * e2
+        a12 += e1 * e2
+        J[0, c], J[0, 3 + c], J[0, 6 + c] = -2.0 * e1, 2.0 * e1, 0.0
+        J[1, c], J[1, 3 + c], J[1, 6 + c] = -2.0 * e2, 0.0, 2.0 * e2
+        J[2, c], J[2, 3 + c], J[2, 6 + c] = -(e1 + e2), e2, e1
+    d0, d1, d2 = a11 - alpha0[0], a22 - alpha0[1], a12 - alpha0[2]
+    s0 = C[0, 0] * d0 + C[0, 1] * d1 + C[0, 2] * d2
+    s1 = C[1, 0] * d0 + C[1, 1] * d1 + C[1, 2] * d2
+    s2 = C[2, 0] * d0 + C[2, 1] * d1 + C[2, 2] * d2
+    for i in range(9):
+        g[i] = s0 * J[0, i] + s1 * J[1, i] + s2 * J[2, i]
+    if hessian:
+        for a in range(3):
+            for i in range(9):
+                CJ[a, i] = C[a, 0] * J[0, i] + C[a, 1] * J[1, i] + C[a, 2] * J[2, i]
+        for i in range(9):
+            for j in range(i, 9):
+                acc = J[0, i] * CJ[0, j] + s0 * HA[0, i, j]
+                acc += J[1, i] * CJ[1, j] + s1 * HA[1, i, j]
+                acc += J[2, i] * CJ[2, j] + s2 * HA[2, i, j]
+                H[i, j] = acc
+                H[j, i] = acc
+    return 0.5 * (d0 * s0 + d1 * s1 + d2 * s2)
+
+
+# The per-face terms over all faces with the Hessian (the cotangent models' stretching); the
 # gradient-only evaluation stays vectorised numpy (energy_grad_hess with hessian=False).
 @numba.njit(cache=True, nogil=True)
 def _kernel(x, faces, alpha0, C, HA):
     F = faces.shape[0]
     g = np.zeros((F, 9))
     H = np.zeros((F, 9, 9))
+    X = np.empty(9)
     J = np.zeros((3, 9))
-    d = np.zeros(3)
-    sig = np.zeros(3)
     CJ = np.zeros((3, 9))
     E = 0.0
     for f in range(F):
-        i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-        a11 = a22 = a12 = 0.0
-        for c in range(3):
-            e1 = x[i1, c] - x[i0, c]
-            e2 = x[i2, c] - x[i0, c]
-            a11 += e1 * e1
-            a22 += e2 * e2
-            a12 += e1 * e2
-            J[0, c] = -2.0 * e1
-            J[0, 3 + c] = 2.0 * e1
-            J[0, 6 + c] = 0.0
-            J[1, c] = -2.0 * e2
-            J[1, 3 + c] = 0.0
-            J[1, 6 + c] = 2.0 * e2
-            J[2, c] = -(e1 + e2)
-            J[2, 3 + c] = e2
-            J[2, 6 + c] = e1
-        d[0] = a11 - alpha0[f, 0]
-        d[1] = a22 - alpha0[f, 1]
-        d[2] = a12 - alpha0[f, 2]
-        for a in range(3):
-            acc = 0.0
-            for b in range(3):
-                acc += C[f, a, b] * d[b]
-            sig[a] = acc
-            E += 0.5 * d[a] * acc
-        for i in range(9):
-            acc = 0.0
-            for a in range(3):
-                acc += sig[a] * J[a, i]
-            g[f, i] = acc
-        for a in range(3):
-            for i in range(9):
-                acc = 0.0
-                for b in range(3):
-                    acc += C[f, a, b] * J[b, i]
-                CJ[a, i] = acc
-        for i in range(9):
-            for j in range(i, 9):
-                acc = 0.0
-                for a in range(3):
-                    acc += J[a, i] * CJ[a, j] + sig[a] * HA[a, i, j]
-                H[f, i, j] = acc
-                H[f, j, i] = acc
+        for k in range(3):
+            for c in range(3):
+                X[3 * k + c] = x[faces[f, k], c]
+        E += face_terms(X, alpha0[f], C[f], HA, g[f], H[f], True, J, CJ)
     return E, g, H
-
 
 
 def energy_grad_hess(x, faces, alpha0, C, *, hessian=True):
@@ -124,8 +117,4 @@ def energy_grad_hess(x, faces, alpha0, C, *, hessian=True):
     d = alpha - alpha0
     sigma = np.einsum("fab,fb->fa", C, d)
     E = 0.5 * float(np.einsum("fa,fa->", d, sigma))
-    g = np.einsum("fa,fai->fi", sigma, J)
-    if not hessian:
-        return E, g, None
-    H = np.einsum("fai,fab,fbj->fij", J, C, J) + np.einsum("fa,aij->fij", sigma, _HA)
-    return E, g, H
+    return E, np.einsum("fa,fai->fi", sigma, J), None

@@ -4,6 +4,7 @@ dV/dx0 = (x1 x x2)/6 (cyclically); d2V/dx_i dx_j = -[x_k]_x / 6 for (i, j, k) cy
 with [v]_x the cross-product matrix.
 """
 
+import numba
 import numpy as np
 
 
@@ -38,3 +39,27 @@ def assemble_gradient(g_local, faces, n_vertices):
     """Sum a per-face (F, 9) gradient into a (3N,) vector."""
     dof = (3 * faces[:, :, None] + np.arange(3)).reshape(len(faces), 9)
     return np.bincount(dof.ravel(), weights=g_local.ravel(), minlength=3 * n_vertices)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def face_terms(X, g, H, hessian):
+    """One face, X (9+,) = (x0, x1, x2) flat: returns V_f = x0 . (x1 x x2) / 6, fills g (9,) and,
+    if ``hessian``, H (9, 9) (module docstring: blocks (i, j) = -[x_k]_x / 6 for (i, j, k)
+    cyclic, their transposes at (j, i), zero diagonal blocks)."""
+    for i in range(3):
+        j, k = 3 * ((i + 1) % 3), 3 * ((i + 2) % 3)
+        g[3 * i] = (X[j + 1] * X[k + 2] - X[j + 2] * X[k + 1]) / 6.0
+        g[3 * i + 1] = (X[j + 2] * X[k] - X[j] * X[k + 2]) / 6.0
+        g[3 * i + 2] = (X[j] * X[k + 1] - X[j + 1] * X[k]) / 6.0
+    if hessian:
+        H[:, :] = 0.0
+        for i in range(3):
+            p, q, r = 3 * i, 3 * ((i + 1) % 3), 3 * ((i + 2) % 3)
+            v0, v1, v2 = -X[r] / 6.0, -X[r + 1] / 6.0, -X[r + 2] / 6.0  # B = [-x_k / 6]_x
+            H[p, q + 1], H[p, q + 2] = -v2, v1
+            H[p + 1, q], H[p + 1, q + 2] = v2, -v0
+            H[p + 2, q], H[p + 2, q + 1] = -v1, v0
+            for a in range(3):
+                for b in range(3):
+                    H[q + b, p + a] = H[p + a, q + b]
+    return X[0] * g[0] + X[1] * g[1] + X[2] * g[2]

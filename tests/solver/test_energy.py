@@ -3,9 +3,11 @@ exact scaling laws of the continuum energies."""
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from shellinfer.solver.energy import bending, cotan, stretching, volume
 from shellinfer.solver.material import Material
+from shellinfer.solver.energy.fused import EQUAL_TO_ROUNDING
 from shellinfer.solver.model import build_model
 
 
@@ -129,3 +131,68 @@ def test_tan_hinges_are_the_sin_hinges_over_cos_half_angle_and_diverge_at_a_fold
         energies.append(bending.energy(xf, g.stencil, m_tan.s0, m_tan.K_bend, "tan"))
     # tan^2(theta/2) grows ~100x from 0.9 pi to 0.99 pi.
     assert energies[2] > 20 * energies[1] > 20 * energies[0]
+
+
+def _straightforward(model, x):
+    """(E, gE, V, gV, H_E, H_V) from the per-term local arrays, summed by np.bincount and scipy's
+    COO -> CSC conversion: independent of the one-pass kernel and of the fixed pattern."""
+    g = model.geometry
+    F, n = len(g.faces), g.n_dof
+    es, gs, hs = stretching.energy_grad_hess(x, g.faces, model.alpha0, model.C_stretch)
+    eb, gb, hb = bending.energy_grad_hess(x, g.stencil, model.s0, model.K_bend, hinge=model.hinge)
+    V, gv, hv = volume.volume_grad_hess(x, g.faces)
+    gb[:, :9] += gs
+    hb[:, :9, :9] += hs
+    dof = (3 * g.stencil[:, :, None] + np.arange(3)).reshape(F, 18)
+
+    def coo(h, d):
+        m = d.shape[1]
+        rows, cols = np.repeat(d, m, axis=1).ravel(), np.tile(d, (1, m)).ravel()
+        return sp.coo_matrix((h.ravel(), (rows, cols)), shape=(n, n)).tocsc()
+
+    return (es + eb, np.bincount(dof.ravel(), gb.ravel(), n), V, np.bincount(dof[:, :9].ravel(), gv.ravel(), n),
+            coo(hb, dof), coo(hv, dof[:, :9]))
+
+
+def _max_rel(a, b):
+    d = abs(a - b).max() if sp.issparse(a) else np.abs(np.asarray(a) - b).max()
+    return d / (abs(b).max() if sp.issparse(b) else np.abs(b).max())
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_one_pass_derivatives_equal_a_straightforward_assembly(model, threads, monkeypatch):
+    """The model's one-pass kernel (energy/fused.py), on one thread and cut into three face ranges,
+    against the per-term arrays assembled by bincount and COO -> CSC, to rounding: on the
+    icosphere and on a locally refined mesh (a new model, hence a new block map)."""
+    from shellinfer.solver.energy import fused
+    from shellinfer.solver.model import model_on
+    from shellinfer.solver.refine import adaptive_mesh, mark_band, refine
+
+    monkeypatch.setattr(fused, "FACES_PER_THREAD", 64)
+    monkeypatch.setattr(fused.numba, "get_num_threads", lambda: threads)
+    coarse = adaptive_mesh(model.geometry)
+    fine = refine(coarse, mark_band(model.geometry, np.array([0.0, 0.0, 1.0]), 0.0, 0.8)).fine.geometry
+    refined = model_on(model.material, fine, model.bending_form)
+    assert len(fine.x0) > len(model.geometry.x0)
+    for m in (model, refined):
+        x = _deformed(m, seed=7)
+        got, want = m.derivatives(x), _straightforward(m, x)
+        for a, b in zip(got, want):
+            assert _max_rel(a, b) <= EQUAL_TO_ROUNDING
+        assert np.array_equal(got[4].indices, m.hess_indices) and np.array_equal(got[4].indptr, m.hess_indptr)
+        for a, b in zip(m.derivatives(x, hessian=False)[:4], want[:4]):
+            assert _max_rel(a, b) <= EQUAL_TO_ROUNDING
+
+
+def test_block_map_points_at_every_stencil_entry(model):
+    """base[f, a, b] + c * stride[v_b] + r is the CSC position of (row 3 v_a + r, column 3 v_b + c)."""
+    g = model.geometry
+    bm = model.blocks
+    v = g.stencil
+    r, c = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
+    pos = bm.base[:, :, :, None, None] + c * bm.stride[v][:, None, :, None, None] + r
+    rows = 3 * v[:, :, None, None, None] + r
+    cols = np.broadcast_to(3 * v[:, None, :, None, None] + c, pos.shape)
+    assert np.array_equal(g.hess_indices[pos], np.broadcast_to(rows, pos.shape))
+    col_of = np.repeat(np.arange(g.n_dof), np.diff(g.hess_indptr))
+    assert np.array_equal(col_of[pos], cols)
