@@ -59,7 +59,7 @@ def main():
         vs, fs = G.smooth_for_render(v, f, iterations=T.SUBDIVIDE)
         shape = G.Shape(vs, fs, path, count.state, count.folds, 0.0, count.rim_radius)
         img = panel(shape, count)
-        label = f"{os.path.basename(path)}: {count.state} W={count.folds} (curv {count.folds_curvature})"
+        label = f"{os.path.basename(path)}: {count.state} W={count.folds} (turns {count.folds_curvature})"
         cv2.putText(img, label, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1)
         name = os.path.splitext(os.path.basename(path))[0] + ".png"
         cv2.imwrite(os.path.join(args.out, name), img)

@@ -4,10 +4,20 @@ Rim definition: the crest. The shell (R = 1, sphere centre at the origin, depres
 geometry.align_mesh) is sampled as a height field z(rho, phi) by casting rays along -z on a polar grid;
 on each azimuth the crest is the highest point of the profile (the inverted cap rises from the dimple's
 bottom to the crest, the sphere falls beyond it), refined by a parabola. S-cone tips are the corners of
-that curve: local maxima of the crest radius rho_c(phi) (radial-excursion maxima; the corners of a
-polygonal rim are its farthest points), counted on the circularly smoothed curve with a prominence of at
-least PROMINENCE of the mean crest radius. A second count, maxima of the projected curve's curvature,
-is kept as a cross-check (they disagree where corners are rounded or sides bulge).
+that curve, found two ways and merged (a tip found by both, or twice, within MERGE_DEG of azimuth is one):
+- radial-excursion maxima: local maxima of the crest radius rho_c(phi) (the corners of a regular
+  polygonal rim are its farthest points), counted on the circularly smoothed curve with a prominence of
+  at least PROMINENCE of the mean crest radius; they find rounded corners, but a corner on a straight
+  side of a lopsided rim (one side seen towards the silhouette, the other towards the axis) is no
+  radial maximum (session 16's eye check: fvk 6.06e4 at dV/V 0.38-0.43; fvk 86390 at 0.657, where the
+  fifth corner sits near the silhouette between two farther ones);
+- sharp turns: points where the crest curve, drawn in the plane, turns by TURN_MIN_DEG more than a
+  circle would over an arc of TURN_ARC of its length (a corner is a kink: a regular W-gon turns 360/W
+  deg at each), after Gaussian smoothing over TURN_SMOOTH of the length or TURN_SMOOTH_EDGES mesh edges
+  (the crest's facet texture); they find kinks wherever they lie, but not rounded corners, nor the
+  corners of a regular polygon of more than ~12 sides (their turns are spread below TURN_MIN_DEG),
+  which the radial maxima find.
+A fold ending at a corner notches it, which splits its turn into two peaks ~10-13 deg apart: merged.
 """
 
 from __future__ import annotations
@@ -31,13 +41,19 @@ SUBDIVIDE = 2  # Loop subdivision steps before counting on a solver mesh
 MIN_DEPTH = 0.02  # a dimple shallower than this (in R, below the sphere) is no depression
 MIN_RISE = 0.01  # the crest must stand this much above the profile's inner end
 MIN_MODULATION = 0.02  # polygonal only if the crest radius varies by +-2 % (half peak-to-peak) or more
+TURN_ARC = 1 / 45  # window of the sharp-turn test, fraction of the crest's length (8 deg of a circle)
+TURN_SMOOTH = 1 / 150  # Gaussian sd of the crest's smoothing before the turn test, fraction of its length,
+TURN_SMOOTH_EDGES = 1.0  # ... or this many mesh edges if longer (a 2,562-vertex crest turns 10-14 deg at facets)
+TURN_MIN_DEG = 15.0  # excess turn over the window that makes a kink (a sine rim at its convexity limit: ~7)
+TURN_SAMPLES = 720  # uniform arc-length samples of the crest for the turn test
+MERGE_DEG = 14.4  # tips closer than this in azimuth are one (0.6 of the 24 deg between corners at W = 15)
 
 
 @dataclass(frozen=True)
 class RimCount:
     state: str  # spherical | axisymmetric | polygonal
-    folds: int  # W from radial-excursion maxima (0 unless polygonal)
-    folds_curvature: int  # W from curvature maxima (cross-check)
+    folds: int  # W: radial-excursion maxima and sharp turns, merged (0 unless polygonal)
+    folds_curvature: int  # sharp turns alone (cross-check)
     rim_radius: float  # mean crest radius, R
     modulation: float  # (max - min) / 2 of the smoothed crest radius, relative to its mean
     depth: float  # deepest point below the sphere, R
@@ -79,27 +95,65 @@ def crest(rho, z):
     return out
 
 
-def count_tips(phi, rho_c, smooth_rad):
-    """Radial-excursion maxima and curvature maxima of the closed crest curve rho_c(phi), smoothed over
-    smooth_rad (Gaussian sd, radians)."""
+def count_tips(phi, rho_c, smooth_rad, edge=0.0):
+    """Tips of the closed crest curve rho_c(phi): radial-excursion maxima of the curve smoothed over
+    smooth_rad (Gaussian sd, radians) merged with its sharp turns (module docstring; edge: the mesh's
+    mean edge length, R, which sets the turn test's smoothing on a coarse mesh). Returns the
+    smoothed radius, the merged tips' azimuths and the number of sharp turns (the cross-check)."""
     n = len(phi)
     sigma = smooth_rad / (2 * np.pi / n)
     r = gaussian_filter1d(rho_c, sigma, mode="wrap")
     mean = float(np.mean(r))
     tiled = np.concatenate([r, r, r])
     peaks, _ = find_peaks(tiled, prominence=PROMINENCE * mean, distance=max(1, n // 40))
-    tips = np.sort(peaks[(peaks >= n) & (peaks < 2 * n)] - n)
-    kappa = _curvature(phi, r)
-    kt = np.concatenate([kappa, kappa, kappa])
-    kpk, _ = find_peaks(kt, prominence=0.25 / mean, distance=max(1, n // 40))
-    return r, tips, int(((kpk >= n) & (kpk < 2 * n)).sum())
+    radial = phi[np.sort(peaks[(peaks >= n) & (peaks < 2 * n)] - n)]
+    turns = sharp_turns(phi, rho_c, TURN_SMOOTH_EDGES * edge)
+    return r, merge_azimuths(np.concatenate([radial, turns]), np.radians(MERGE_DEG)), len(turns)
 
 
-def _curvature(phi, r):
-    d = phi[1] - phi[0]
-    r1 = (np.roll(r, -1) - np.roll(r, 1)) / (2 * d)
-    r2 = (np.roll(r, -1) - 2 * r + np.roll(r, 1)) / d ** 2
-    return (r ** 2 + 2 * r1 ** 2 - r * r2) / (r ** 2 + r1 ** 2) ** 1.5
+def sharp_turns(phi, rho_c, smooth_min=0.0):
+    """Azimuths of the kinks of the closed curve rho_c(phi): local maxima of its turn over an arc of
+    TURN_ARC of its length in excess of a circle's (2 pi TURN_ARC), at least TURN_MIN_DEG, after a
+    Gaussian smoothing over TURN_SMOOTH of the length or smooth_min (R), the longer."""
+    x, y = rho_c * np.cos(phi), rho_c * np.sin(phi)
+    xc, yc = np.r_[x, x[0]], np.r_[y, y[0]]
+    s = np.r_[0.0, np.cumsum(np.hypot(np.diff(xc), np.diff(yc)))]
+    m = TURN_SAMPLES
+    g = np.arange(m) * s[-1] / m
+    sd = max(TURN_SMOOTH * m, smooth_min / s[-1] * m)  # in samples
+    xg = gaussian_filter1d(np.interp(g, s, xc), sd, mode="wrap")
+    yg = gaussian_filter1d(np.interp(g, s, yc), sd, mode="wrap")
+    heading = np.arctan2(np.roll(yg, -1) - np.roll(yg, 1), np.roll(xg, -1) - np.roll(xg, 1))
+    step = np.angle(np.exp(1j * (np.roll(heading, -1) - heading)))  # turn per sample, in (-pi, pi]
+    half = max(1, int(round(TURN_ARC * m / 2)))
+    width = 2 * half + 1
+    turn = np.convolve(np.r_[step[-half:], step, step[:half]], np.ones(width), "valid")
+    excess = np.degrees(turn - 2 * np.pi * width / m)
+    tiled = np.concatenate([excess, excess, excess])
+    peaks, _ = find_peaks(tiled, height=TURN_MIN_DEG, distance=width)
+    peaks = peaks[(peaks >= m) & (peaks < 2 * m)] - m
+    return np.sort(np.mod(np.arctan2(yg[peaks], xg[peaks]), 2 * np.pi))
+
+
+def merge_azimuths(azimuths, tol):
+    """Circular single-linkage merge: azimuths (rad) closer than tol become one (their circular mean)."""
+    a = np.sort(np.mod(np.asarray(azimuths, float), 2 * np.pi))
+    if len(a) < 2:
+        return a
+    gaps = np.diff(np.r_[a, a[0] + 2 * np.pi])
+    if (gaps < tol).all():
+        return np.array([float(np.angle(np.exp(1j * a).mean())) % (2 * np.pi)])
+    start = int(np.argmax(gaps >= tol)) + 1  # a cluster begins after a wide gap
+    a, gaps = np.roll(a, -start), np.roll(gaps, -start)
+    out, group = [], [a[0]]
+    for value, gap_before in zip(a[1:], gaps[:-1]):
+        if gap_before < tol:
+            group.append(value)
+        else:
+            out.append(float(np.angle(np.exp(1j * np.array(group)).mean())) % (2 * np.pi))
+            group = [value]
+    out.append(float(np.angle(np.exp(1j * np.array(group)).mean())) % (2 * np.pi))
+    return np.sort(out)
 
 
 def rim_plane_axis(vertices, faces, iterations=2):
@@ -149,9 +203,9 @@ def count_folds(vertices, faces, subdivide=0) -> RimCount:
     good = np.isfinite(rho_c)
     rho_c = np.interp(phi, phi[good], rho_c[good], period=2 * np.pi)
     smooth = max(np.radians(SMOOTH_MIN_DEG), SMOOTH_EDGES * edge / float(np.mean(rho_c)))
-    r, tips, w_curv = count_tips(phi, rho_c, smooth)
+    r, tips, w_curv = count_tips(phi, rho_c, smooth, edge)
     mean = float(np.mean(r))
     modulation = float((r.max() - r.min()) / 2 / mean)
     w = len(tips)
     state = "polygonal" if w >= 3 and modulation >= MIN_MODULATION else "axisymmetric"
-    return RimCount(state, w if state == "polygonal" else 0, w_curv, mean, modulation, depth, phi, r, phi[tips])
+    return RimCount(state, w if state == "polygonal" else 0, w_curv, mean, modulation, depth, phi, r, tips)
