@@ -7,8 +7,10 @@ uniform one (docs/observe.md "Locally refined meshes"). Method (docs/observe.md)
 - a sphere is fitted to the outer (undeformed) part; vertices well inside it form the
   depressed region (with the rest positions: moved inward along their rest normal by more
   than delta; without: r < R_fit - delta), split into connected components
-  (several significant components: state ``multi``, reported, not hidden);
-- the dimple axis points from the sphere centre away from the centroid of the undeformed part;
+  (several significant components: state ``multi``, reported, not hidden, with the largest
+  dimple's rim, depth and W);
+- the dimple axis points from the sphere centre away from the centroid of the undeformed part
+  (several dimples: the normal of the largest one's rim plane);
 - the rim is the fold ridge around the depression: per azimuth, the band faces' mean position
   weighted by the squared mean curvature; its face-on radius is r_rim, its mean polar angle
   from the axis theta_rim;
@@ -59,7 +61,7 @@ PROJECTION_EXPONENT = 0.5
 class ShapeObservation:
     state: str                      # spherical | axisymmetric | polygonal | multi
     n_dimples: int
-    folds: int                      # W (0 unless polygonal)
+    folds: int                      # W (0 unless polygonal; multi: the largest dimple's W)
     folds_candidate: int            # dominant mode even when not polygonal (diagnostic)
     fold_snr: float                 # median prominence of the W corners over the outline noise sd
     rim_convexity: float            # a_W W^2 / r_rim (> 1: the rim outline has convex zones)
@@ -186,13 +188,14 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
         u = (x[~dimple] - c) / np.linalg.norm(x[~dimple] - c, axis=1, keepdims=True)
         axis = -(wa[~dimple, None] * u).sum(0)
     else:
-        axis = (wa[main, None] * (x[main] - c)).sum(0)
+        axis = _rim_plane_normal(x - c, edges, main, wa)
     axis, e1, e2 = axis_frame(axis)
     q = x - c
     z = q @ axis
     rho = np.hypot(q @ e1, q @ e2)
     phi = np.arctan2(q @ e2, q @ e1)
-    rim = _rim_curve(x, faces, edges, c, (axis, e1, e2), dimple, face_curvature)
+    # Several dimples: the main one's rim and W (the others' rims would mix into its azimuth bins).
+    rim = _rim_curve(x, faces, edges, c, (axis, e1, e2), dimple if n_dimples == 1 else main, face_curvature)
     if rim is None:
         return none
     phi_bin, rho_bin, z_bin = rim
@@ -204,8 +207,6 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
     near_axis = main & (rho < 0.3 * max(r_rim, 1e-6))
     z_bottom = float(z[near_axis].min() if near_axis.any() else z[main].min())
     depth = (R - z_bottom) / R
-    if n_dimples > 1:
-        return ShapeObservation("multi", n_dimples, 0, 0, 0.0, 0.0, r_rim / R, theta, depth, tuple(axis), R)
     # W: the corners of the rim seen along the axis, the rim as its polar angle per azimuth (an
     # azimuthal-equidistant map: no foreshortening up to and past the equator).
     seeds = (main, outer & ~dimple)
@@ -218,12 +219,31 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
         outline = _depression_outline(x, edges, c, (axis, e1, e2), resid / delta, [-f for f in OUTLINE_LEVELS],
                                       seeds, R)
     if outline is None:
-        return ShapeObservation("axisymmetric", 1, 0, 0, 0.0, 0.0, r_rim / R, theta, depth, tuple(axis), R)
+        state = "multi" if n_dimples > 1 else "axisymmetric"
+        return ShapeObservation(state, n_dimples, 0, 0, 0.0, 0.0, r_rim / R, theta, depth, tuple(axis), R)
     rc = count_rim_corners(outline[0], outline[1], noise_floor=outline[2])
+    state = "multi" if n_dimples > 1 else ("polygonal" if rc.folds else "axisymmetric")
     return ShapeObservation(
-        "polygonal" if rc.folds else "axisymmetric", 1, rc.folds, rc.folds_candidate, _corner_snr(rc),
+        state, n_dimples, rc.folds, rc.folds_candidate, _corner_snr(rc),
         _rim_convexity(rho_bin, z_bin, rc.folds_candidate), r_rim / R, theta, depth, tuple(axis), R,
         folds_sd=rc.folds_sd, p_polygonal=rc.p_polygonal, corner_azimuths=rc.corner_azimuths)
+
+
+def _rim_plane_normal(q: np.ndarray, edges: np.ndarray, region: np.ndarray, wa: np.ndarray) -> np.ndarray:
+    """Axis of a dimple among several: the normal of the plane fitted (area-weighted) to its boundary
+    vertices (q: positions about the sphere centre), pointing away from the dimple's own vertices
+    (the inverted cap hangs below its rim's plane, at any depth). The undeformed part is no longer
+    opposite one dimple, and a deep dimple's centroid lies on the far side of the centre."""
+    cut = region[edges[:, 0]] != region[edges[:, 1]]
+    ring = np.zeros(len(q), bool)
+    ring[edges[cut].ravel()] = True
+    ring &= region
+    w = wa[ring] / wa[ring].sum()
+    centroid = w @ q[ring]
+    d = q[ring] - centroid
+    normal = np.linalg.eigh((w[:, None] * d).T @ d)[1][:, 0]  # smallest variance
+    below = (wa[region] / wa[region].sum()) @ q[region] - centroid
+    return normal if normal @ below <= 0 else -normal
 
 
 def _corner_snr(rc: RimCorners) -> float:

@@ -54,6 +54,26 @@ def test_second_buckling_of_the_benchmark_as_the_eye_sees_it(name):
         assert ob.dv_over_v == pytest.approx(dv, abs=0.02)
 
 
+# The same run continued to dV/V 0.8 grows a second, smaller dimple opposite the first from 0.568 (six
+# views, docs/observe.md); the main one is a hexagon by eye, seen along its own rim plane's normal.
+MULTI_60600 = {"fvk60600_nu0.5_v2562_dv0.608.npz": (0.608, 6)}
+
+
+@pytest.mark.parametrize("name", sorted(MULTI_60600))
+def test_several_dimples_report_the_main_dimples_fold_count(name):
+    """State multi, two dimples, and the main dimple's W as the eye counts it (before: W 0 on every
+    multi state, and the axis taken from the main dimple's centroid, which a deep dimple puts on the
+    far side of the centre: the render along it showed the shell's side)."""
+    dv, eye = MULTI_60600[name]
+    x = np.load(DATA / name)["vertices"].astype(float)
+    rest = build_reference(len(x))
+    for ob in (observe_surface(x, rest.faces, d_over_r=D_OVER_R_60600, x_rest=rest.x0),
+               observe_surface(x, rest.faces, d_over_r=D_OVER_R_60600)):
+        assert (ob.state, ob.n_dimples, ob.folds) == ("multi", 2, eye), ob
+        assert ob.folds_sd < 0.75 and ob.p_polygonal > 0.9, ob
+        assert ob.dv_over_v == pytest.approx(dv, abs=0.02)
+
+
 def _random_rotation(rng):
     q = rng.standard_normal(4)
     a, b, c, d = q / np.linalg.norm(q)
