@@ -351,9 +351,10 @@ def latest(meta: dict) -> dict:
 
 def starts_table(max_level: int) -> str:
     """Markdown table of every start's stored levels (folders start_w*): per level the energy,
-    the stability, the W read back and the vertices."""
+    the W read back (its state when not polygonal), the stability, the vertices and the dimple
+    hold's reaction (DeltaP_Landau)."""
     folders = sorted(HERE.glob("start_w*"), key=lambda p: int(p.name[len("start_w"):]))
-    head = "| start W | " + " | ".join(f"level {lv}: E (kappa), stable, W, vertices" for lv in range(max_level + 1))
+    head = "| start W | " + " | ".join(f"level {lv}: E (kappa) / W / stable / vertices / hold" for lv in range(max_level + 1))
     rows = [head + " |", "|" + " --- |" * (max_level + 2)]
     for f in folders:
         series = Series(f.name, int(f.name[len("start_w"):]))
@@ -364,8 +365,9 @@ def starts_table(max_level: int) -> str:
                 cells.append("-" if m is None else f"did not finish in {m.get('timeout_s')} s")
                 continue
             m = latest(m)
-            w = f"{m['state']} {m['folds']}" if m["state"] == "polygonal" else m["state"]
-            cells.append(f"{m['energy_total']:.2f}, {m['stable']}, {w}, {m['vertices']}")
+            w = f"W {m['folds']}" if m["state"] == "polygonal" else m["state"]
+            cells.append(f"{m['energy_total']:.2f} / {w} / {'stable' if m['stable'] else 'not stable'} / "
+                         f"{m['vertices']} / {m['hold_force']:.3f}")
         rows.append(f"| {series.start} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
