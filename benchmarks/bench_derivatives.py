@@ -5,7 +5,7 @@ Run:  python benchmarks/bench_derivatives.py --old-python /tmp/venv-old/bin/pyth
           [--vertices 2562 10242 40962] [--rounds 5] [--repeat 3] [--out results.json]
 
 Each interpreter (this one: the new code; --old-python: an older install) runs a worker process
-that builds the model once per size and times, on request, ``model.derivatives`` with and without
+that builds the model once per size and times (wall and CPU seconds), on request, ``model.derivatives`` with and without
 the Hessian and the parts of the per-term path of solver 0.9.0 (per-hinge kernel, face assembly,
 stretching, volume, scatter of the local arrays, CSC construction; present in both) and, where it
 exists, the one-pass kernel of energy/fused.py on one thread and on all of numba's. The driver
@@ -47,13 +47,15 @@ def deformed(x0, seed=SEED):
 
 
 def best(fn, repeat):
-    """Best wall time of ``repeat`` calls."""
-    times = []
+    """(best wall time, best CPU time of the process, all its threads) of ``repeat`` calls; on a
+    loaded machine the CPU time is the steadier of the two."""
+    wall, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return min(wall), min(cpu)
 
 
 def _parts(model, x):
@@ -150,12 +152,14 @@ def ask(p):
 
 
 def table(sizes, best_old, best_new):
+    def cell(v):
+        return f"{'':>17s}" if v is None else f"{v[0]:8.4f} {v[1]:8.4f}"
+
     lines = []
     for n in sizes:
-        lines.append(f"\n{n} vertices: best seconds per call   old   new")
+        lines.append(f"\n{n} vertices, best seconds per call  {'old: wall      cpu':>19s}  {'new: wall      cpu':>19s}")
         for k in dict.fromkeys([*best_old[n], *best_new[n]]):
-            o, w = best_old[n].get(k), best_new[n].get(k)
-            lines.append(f"  {k:34s} {'' if o is None else f'{o:8.4f}':>8s} {'' if w is None else f'{w:8.4f}':>8s}")
+            lines.append(f"  {k:34s} {cell(best_old[n].get(k))}   {cell(best_new[n].get(k))}")
     return "\n".join(lines)
 
 
@@ -188,8 +192,8 @@ def main(argv=None):
         for p in workers.values():
             p.stdin.close()
             p.wait()
-        bests = {name: {n: {k: min(rd[n][k] for rd in rs) for k in rs[0][n]} for n in args.vertices}
-                 for name, rs in rounds.items()}
+        bests = {name: {n: {k: [min(rd[n][k][i] for rd in rs) for i in (0, 1)] for k in rs[0][n]}
+                         for n in args.vertices} for name, rs in rounds.items()}
         diffs = {}
         if "old" in workers:
             for n in args.vertices:

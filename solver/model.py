@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
@@ -18,18 +19,14 @@ from .energy.quadform import rest_metric, trace_vectors
 from .material import Material
 from .mesh import ReferenceGeometry, build_reference, face_areas
 
-try:  # compiled scatter-add: half of np.bincount's time over the 6.6M local entries (10,242 vertices)
-    import numba
 
-    @numba.njit(cache=True, nogil=True)
-    def _scatter_add(index, weights, n):
-        out = np.zeros(n)
-        for k in range(index.shape[0]):
-            out[index[k]] += weights[k]
-        return out
-except ImportError:  # pragma: no cover - numba missing
-    def _scatter_add(index, weights, n):
-        return np.bincount(index, weights=weights, minlength=n)
+@numba.njit(cache=True, nogil=True)
+def _scatter_add(index, weights, n):
+    """out[index[k]] += weights[k] (the cotangent models' assembly into their star pattern)."""
+    out = np.zeros(n)
+    for k in range(index.shape[0]):
+        out[index[k]] += weights[k]
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,7 +97,7 @@ class ShellModel:
     def blocks(self) -> fused.BlockMap:
         """Where each face stencil's vertex blocks lie in the Hessian data: built once per model,
         i.e. once per mesh (a refined mesh gets a new model, solver/refine.py)."""
-        return fused.block_map(self.geometry.stencil, self.hess_indptr, self.hess_indices)
+        return fused.block_map(self.geometry.stencil, self.hess_indptr, self.hess_indices, self.geometry.x0)
 
     def derivatives(self, x: np.ndarray, *, hessian: bool = True):
         """Energy, gradient, volume, volume gradient, and (if asked) the Hessians as

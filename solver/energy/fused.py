@@ -33,27 +33,48 @@ from .volume import face_terms as volume_face
 #: How close two assemblies of the same sums must be, max |a - b| / max |b| (a different order
 #: of the same floating-point additions; the tests and benchmarks/bench_derivatives.py).
 EQUAL_TO_ROUNDING = 1e-12
-#: Faces per thread below which the pass runs on one thread (a thread's start and the sum of its
-#: private arrays cost more than it saves; 10,242 vertices = 20,480 faces).
+#: Faces per slab below which the pass is not cut into slabs (10,242 vertices = 20,480 faces).
 FACES_PER_THREAD = 4096
 
 
 @dataclass(frozen=True, eq=False)
 class BlockMap:
-    """Where each face-stencil vertex block lands in a CSC pattern of whole 3 x 3 vertex blocks.
+    """Where each face-stencil vertex block lands in a CSC pattern of whole 3 x 3 vertex blocks,
+    and the order of the faces in the pass.
 
     base : (F, 6, 6) data position of entry (row 3 v_a, column 3 v_b), v = the face's stencil.
     stride : (N,) entries per column of vertex j (the same for its three columns).
+    order, cuts : the faces by slab, order[cuts[j]:cuts[j + 1]] slab j, the last range the band.
+        The rest sphere is cut at height quantiles into slabs of as many vertices; a face whose
+        six stencil vertices all lie in slab j belongs to it, any other to the band. Two slabs'
+        faces share no vertex, so they add into disjoint entries and may run on threads at once
+        into the same arrays; the band follows. Each entry is summed in the same order whatever
+        the thread count: the results do not depend on it.
     """
 
     base: np.ndarray
     stride: np.ndarray
+    order: np.ndarray
+    cuts: np.ndarray
 
 
-def block_map(stencil: np.ndarray, indptr: np.ndarray, indices: np.ndarray) -> BlockMap:
+def slab_order(x0: np.ndarray, stencil: np.ndarray, slabs: int) -> tuple[np.ndarray, np.ndarray]:
+    """(order, cuts) of BlockMap for ``slabs`` slabs of the rest positions x0 (N, 3)."""
+    z = x0[:, 2]
+    edges = np.quantile(z, np.arange(1, slabs) / slabs)
+    slab = np.searchsorted(edges, z)[stencil]  # (F, 6)
+    face_slab = np.where((slab == slab[:, :1]).all(axis=1), slab[:, 0], slabs)
+    order = np.argsort(face_slab, kind="stable")
+    cuts = np.searchsorted(face_slab[order], np.arange(slabs + 2))
+    return order.astype(np.int64), cuts.astype(np.int64)
+
+
+def block_map(stencil: np.ndarray, indptr: np.ndarray, indices: np.ndarray, x0: np.ndarray,
+              slabs: int | None = None) -> BlockMap:
     """The BlockMap of ``stencil`` (F, 6) in the CSC pattern (indptr, indices) of 3N columns,
-    found by binary search on the pattern's (column, row) keys; ValueError when a stencil block
-    is missing or a vertex's three columns differ in length."""
+    found by binary search on the pattern's (column, row) keys, with ``slabs`` slabs of the rest
+    positions x0 (default numba's largest thread count, at most one per FACES_PER_THREAD faces);
+    ValueError when a stencil block is missing or a vertex's three columns differ in length."""
     n = len(indptr) - 1
     counts = np.diff(indptr)
     if n % 3 or np.any(counts[0::3] != counts[1::3]) or np.any(counts[0::3] != counts[2::3]):
@@ -64,12 +85,15 @@ def block_map(stencil: np.ndarray, indptr: np.ndarray, indices: np.ndarray) -> B
     base = np.searchsorted(keys, want)
     if np.any(base >= len(keys)) or np.any(keys[np.minimum(base, len(keys) - 1)] != want):
         raise ValueError("a face stencil's vertex block is not in the pattern")
-    return BlockMap(base=base, stride=np.ascontiguousarray(counts[0::3]))
+    if slabs is None:
+        slabs = max(1, min(numba.config.NUMBA_NUM_THREADS, len(stencil) // FACES_PER_THREAD))
+    order, cuts = slab_order(x0, stencil, slabs)
+    return BlockMap(base=base, stride=np.ascontiguousarray(counts[0::3]), order=order, cuts=cuts)
 
 
 @numba.njit(cache=True, nogil=True)
-def _faces(x, stencil, lo, hi, alpha0, C, s0, K, form, base, stride, hessian, gE, gV, hE, hV):
-    """Faces lo..hi-1: returns (E_stretch, E_bend, V) and adds the faces' gradients into gE, gV
+def _faces(x, stencil, order, lo, hi, alpha0, C, s0, K, form, base, stride, hessian, gE, gV, hE, hV):
+    """Faces order[lo:hi]: returns (E_stretch, E_bend, V) and adds the faces' gradients into gE, gV
     (3N,) and, if ``hessian``, their Hessians into the CSC data hE, hV."""
     X, Xh, ds, sigma = np.empty(18), np.empty((3, 12)), np.empty(3), np.empty(3)
     gs, hs = np.empty((3, 12)), np.zeros((3, 12, 12))
@@ -77,7 +101,8 @@ def _faces(x, stencil, lo, hi, alpha0, C, s0, K, form, base, stride, hessian, gE
     gv, Hv, gl, Hl = np.empty(9), np.empty((9, 9)), np.empty(18), np.empty((18, 18))
     G, KG, sc, z = np.empty((3, 18)), np.empty((3, 18)), _scratch(), np.empty((4, 3))
     e_s = e_b = vol = 0.0
-    for f in range(lo, hi):
+    for t in range(lo, hi):
+        f = order[t]
         for a in range(6):
             for c in range(3):
                 X[3 * a + c] = x[stencil[f, a], c]
@@ -129,29 +154,25 @@ def _add_blocks(H, m, base, stride, verts, data):
 def shell_derivatives(x, stencil, alpha0, C, s0, K, hinge, blocks: BlockMap, nnz, *, hessian=True,
                       threads=None):
     """(E_stretch + E_bend, gE (3N,), V, gV (3N,), hE, hV) with hE, hV the CSC data (nnz,) of the
-    energy's and the volume's Hessians (None without ``hessian``). The faces are cut into
-    contiguous ranges on ``threads`` threads (default numba's thread count, capped at one per
-    FACES_PER_THREAD faces); each range adds into its own arrays, summed at the end."""
+    energy's and the volume's Hessians (None without ``hessian``). The slabs of ``blocks`` run on
+    ``threads`` threads (default numba's thread count), then the band."""
     x = np.ascontiguousarray(x, dtype=np.float64)
-    F, n = len(stencil), x.size
-    k = max(1, min(threads or numba.get_num_threads(), F // FACES_PER_THREAD))
-    cuts = np.linspace(0, F, k + 1).astype(np.int64)
     m = nnz if hessian else 0
-    outs = [(np.zeros(n), np.zeros(n), np.zeros(m), np.zeros(m)) for _ in range(k)]
-    form = _form(hinge)
+    out = (np.zeros(x.size), np.zeros(x.size), np.zeros(m), np.zeros(m))
+    form, cuts = _form(hinge), blocks.cuts
 
     def run(j):
-        return _faces(x, stencil, cuts[j], cuts[j + 1], alpha0, C, s0, K, form, blocks.base,
-                      blocks.stride, hessian, *outs[j])
+        return _faces(x, stencil, blocks.order, cuts[j], cuts[j + 1], alpha0, C, s0, K, form,
+                      blocks.base, blocks.stride, hessian, *out)
 
-    if k == 1:
-        sums = [run(0)]
-    else:
+    slabs = len(cuts) - 2
+    k = min(threads or numba.get_num_threads(), slabs)
+    if k > 1:
         with ThreadPoolExecutor(k) as ex:
-            sums = list(ex.map(run, range(k)))
-    gE, gV, hE, hV = outs[0]
-    for more in outs[1:]:
-        for total, part in zip(outs[0], more):
-            total += part
+            sums = list(ex.map(run, range(slabs)))
+    else:
+        sums = [run(j) for j in range(slabs)]
+    sums.append(run(slabs))
     e_s, e_b, vol = (sum(t) for t in zip(*sums))
+    gE, gV, hE, hV = out
     return e_s + e_b, gE, vol, gV, (hE if hessian else None), (hV if hessian else None)

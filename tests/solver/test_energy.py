@@ -159,17 +159,13 @@ def _max_rel(a, b):
     return d / (abs(b).max() if sp.issparse(b) else np.abs(b).max())
 
 
-@pytest.mark.parametrize("threads", [1, 3])
-def test_one_pass_derivatives_equal_a_straightforward_assembly(model, threads, monkeypatch):
-    """The model's one-pass kernel (energy/fused.py), on one thread and cut into three face ranges,
-    against the per-term arrays assembled by bincount and COO -> CSC, to rounding: on the
-    icosphere and on a locally refined mesh (a new model, hence a new block map)."""
-    from shellinfer.solver.energy import fused
+def test_one_pass_derivatives_equal_a_straightforward_assembly(model):
+    """The model's one-pass kernel (energy/fused.py) against the per-term arrays assembled by
+    bincount and COO -> CSC, to rounding: on the icosphere and on a locally refined mesh (a new
+    model, hence a new block map), with and without the Hessian."""
     from shellinfer.solver.model import model_on
     from shellinfer.solver.refine import adaptive_mesh, mark_band, refine
 
-    monkeypatch.setattr(fused, "FACES_PER_THREAD", 64)
-    monkeypatch.setattr(fused.numba, "get_num_threads", lambda: threads)
     coarse = adaptive_mesh(model.geometry)
     fine = refine(coarse, mark_band(model.geometry, np.array([0.0, 0.0, 1.0]), 0.0, 0.8)).fine.geometry
     refined = model_on(model.material, fine, model.bending_form)
@@ -182,6 +178,28 @@ def test_one_pass_derivatives_equal_a_straightforward_assembly(model, threads, m
         assert np.array_equal(got[4].indices, m.hess_indices) and np.array_equal(got[4].indptr, m.hess_indptr)
         for a, b in zip(m.derivatives(x, hessian=False)[:4], want[:4]):
             assert _max_rel(a, b) <= EQUAL_TO_ROUNDING
+
+
+def test_slabs_on_threads_give_the_same_bits(model):
+    """Cut into four slabs and a band (energy/fused.py BlockMap), the pass gives the same bits on
+    one thread as on three, and equals the straightforward assembly to rounding."""
+    from shellinfer.solver.energy import fused
+
+    g = model.geometry
+    blocks = fused.block_map(g.stencil, model.hess_indptr, model.hess_indices, g.x0, slabs=4)
+    sizes = np.diff(blocks.cuts)
+    assert len(sizes) == 5 and sizes[:4].min() > 0 and sizes[4] < 0.5 * len(g.faces)
+    assert np.array_equal(np.sort(blocks.order), np.arange(len(g.faces)))
+    x = _deformed(model, seed=8)
+    args = (x, g.stencil, model.alpha0, model.C_stretch, model.s0, model.K_bend, model.hinge, blocks,
+            len(model.hess_indices))
+    one, three = fused.shell_derivatives(*args, threads=1), fused.shell_derivatives(*args, threads=3)
+    for a, b in zip(one, three):
+        assert np.array_equal(a, b)
+    want = _straightforward(model, x)
+    for a, b in zip(one[:4], want[:4]):
+        assert _max_rel(a, b) <= EQUAL_TO_ROUNDING
+    assert _max_rel(one[4], want[4].data) <= EQUAL_TO_ROUNDING
 
 
 def test_block_map_points_at_every_stencil_entry(model):
