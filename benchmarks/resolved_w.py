@@ -365,6 +365,10 @@ def starts_table(max_level: int) -> str:
                 cells.append("-" if m is None else f"did not finish in {m.get('timeout_s')} s")
                 continue
             m = latest(m)
+            if not m["converged"]:
+                cells.append(f"no equilibrium (residual {m['residual']:.2g} after {m['newton_iterations']} "
+                             f"iterations, largest hinge {m['hinge_angle_max_deg']:.0f} deg) / {m['vertices']}")
+                continue
             w = f"W {m['folds']}" if m["state"] == "polygonal" else m["state"]
             cells.append(f"{m['energy_total']:.2f} / {w} / {'stable' if m['stable'] else 'not stable'} / "
                          f"{m['vertices']} / {m['hold_force']:.3f}")
@@ -374,13 +378,14 @@ def starts_table(max_level: int) -> str:
 
 def run_levels(levels: int, series: Series, max_vertices: int, timeout: float):
     """Every level of a series not stored yet, each in its own process; one that does not finish
-    within ``timeout`` is recorded as such and ends the series."""
+    within ``timeout`` is recorded as such and ends the series, as does one whose Newton did not
+    converge (stored for inspection)."""
     series.folder.mkdir(parents=True, exist_ok=True)
     for level in range(levels + 1):
         meta = stored(level, series)
         if meta is not None:
-            if not meta.get("finished"):
-                return  # did not fit: the study stops there
+            if not (meta.get("finished") and meta.get("converged")):
+                return  # did not fit, or no equilibrium: the series stops there
             continue
         cmd = [sys.executable, __file__, "--level", str(level), "--max-vertices", str(max_vertices)] + series.args()
         try:
