@@ -14,6 +14,12 @@ under noise), -ln N_eff being the BIC price of the harmonic's two parameters. Su
 their empty odd harmonics, the doubled count 2W lacks the strong fundamental of the rim: this is how the
 2W streaks are kept from doubling the count. p(W) ~ exp(L_rim + L_int) with "axisymmetric" at L = 0 gives
 the count, its sd and a confidence.
+
+Whether the rim is a polygon at all is decided on its shape too (the definition the mesh observer uses,
+solver/rim_corners.py): the located rim points have W visible corners when they stand a fraction of the
+W-fold convexity limit 2 / (W^2 - 1) above their saddles (Quilliet 2012 sec. 4.1). A rim whose corners
+are plain but whose spectrum is spread by a few mislocated points (the path jumping to a neighbouring
+feature for some azimuths raises every harmonic's local floor) is polygonal by its corners.
 """
 
 from __future__ import annotations
@@ -23,7 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..conventions import FOLDS_MIN
-from .rim import RimFit, polar_map
+from ..solver.rim_corners import RimCorners, count_rim_corners
+from .rim import CLIPPED_MIN, RimFit, polar_map
 
 W_MIN, W_MAX = FOLDS_MIN, 30
 N_HARM = 3
@@ -33,6 +40,14 @@ EVIDENCE_MIN = 5.0  # ln Bayes factor: "very strong" on the Kass-Raftery scale
 # shading, pixel or mesh texture (a solver bowl on its icosahedral 2,562-vertex mesh: 0.4 %, W = 5).
 MODULATION_MIN = 0.01
 FOURIER_ORDER_CREASES = 48  # harmonics of the crease profile scored (3 W for W = 15 is 45)
+# Fewest located rim points (of the 720 azimuths) the corner counter is given: a rim seen on less than
+# about a third of its turn leaves gaps wider than a side of most polygons.
+CORNER_POINTS_MIN = 240
+# Azimuths per block of rim points handed to the corner counter as one (median) point: neighbouring
+# points share the feature map's along-rim smoothing (Gaussian, 3 azimuths), so the counter's noise, from
+# second differences, is that of independent points only across blocks this long (4 degrees; a 15-gon's
+# side is 24), and a median ignores a few points located on a neighbouring feature.
+CORNER_BLOCK = 8
 
 
 @dataclass(frozen=True)
@@ -46,6 +61,7 @@ class FoldCount:
     cue_rim: int | None
     cue_corners: int | None
     cue_streaks: int | None
+    by_corners: bool = False  # polygonal by the rim's visible corners alone (the spectrum did not decide)
 
 
 def _chi2(amp2: np.ndarray, half: int = 8) -> np.ndarray:
@@ -146,12 +162,35 @@ def _corner_count(rim: RimFit) -> int | None:
     return find_peaks_circular(d, 0.3 * span)
 
 
-def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit, ellipse=None) -> FoldCount:
+def rim_corners(rim: RimFit, noise_px: float) -> RimCorners | None:
+    """The corner count of the located rim points (solver.rim_corners.count_rim_corners) in blocks of
+    CORNER_BLOCK azimuths; None when fewer than CORNER_POINTS_MIN points are located or the rim is
+    censored (at the outer search limit on more than CLIPPED_MIN of azimuths: corners beyond the limit
+    are not located, and the 10,242-vertex W = 5 state's Lambert and specular renders, 18-21 % at the
+    limit, gave 3 and 9). The few points at the limit of an uncensored rim are kept (a bound from below:
+    leaving them out would bridge a corner by a chord, a dip). ``noise_px``: the points' sub-pixel
+    location error (half a radial bin), the noise floor of the count."""
+    ok = np.isfinite(rim.r_px) & (rim.r_px > 0)
+    n = len(rim.phi) // CORNER_BLOCK * CORNER_BLOCK
+    if ok.sum() < CORNER_POINTS_MIN or n < 8 * CORNER_BLOCK or rim.clipped_fraction > CLIPPED_MIN:
+        return None
+    # Blocks of CORNER_BLOCK azimuths: the median radius of the located points at their mean azimuth,
+    # kept where at least half the block is located.
+    ok = ok[:n].reshape(-1, CORNER_BLOCK)
+    r = np.where(ok, rim.r_px[:n].reshape(ok.shape), np.nan)
+    phi = np.where(ok, rim.phi[:n].reshape(ok.shape), np.nan)
+    keep = ok.sum(axis=1) >= CORNER_BLOCK // 2
+    if keep.sum() < 8:
+        return None
+    return count_rim_corners(np.nanmean(phi[keep], axis=1), np.nanmedian(r[keep], axis=1), noise_floor=noise_px)
+
+
+def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit, ellipse=None, noise_px: float = 0.5) -> FoldCount:
     """W, its sd and confidence, and the corner angles, from a found rim (see module docstring).
 
     ``ellipse`` (fitting.EllipseFit): the rim is given in a tilted dimple's own frame (tilt.rim_in_frame:
     phi is the frame's angle t), and the streak annulus is read through that ellipse; the angles returned
-    are then frame angles t."""
+    are then frame angles t. ``noise_px``: the rim points' location error (rim_corners)."""
     c = rim.curve
     amp2 = c.coef_cos ** 2 + c.coef_sin ** 2
     z2_rim = _chi2(amp2)
@@ -174,8 +213,12 @@ def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit, ellipse=None
     # (lighting or texture streaks only) is not a fold count.
     L = np.where(L_rim > 0, L, -np.inf)
     ok = np.isfinite(L)
+    corners = rim_corners(rim, noise_px)
     if not ok.any():
         best_rim = float(np.nanmax(np.where(np.isfinite(L_rim), L_rim, np.nan)))
+        by_corners = _by_corners(rim, corners, L_rim, q, best_rim, None, None)
+        if by_corners is not None:
+            return by_corners
         return FoldCount("axisymmetric", None, float("nan"), float(1.0 / (1.0 + np.exp(min(best_rim, 50.0)))), (),
                          best_rim, None, _corner_count(rim), None)
     best = int(ws[ok][np.argmax(L[ok])])
@@ -186,6 +229,9 @@ def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit, ellipse=None
     cue_cor = _corner_count(rim)
     a_w = float(np.hypot(c.coef_cos[best], c.coef_sin[best])) if best < len(c.coef_cos) else 0.0
     if Lmax < EVIDENCE_MIN or a_w < MODULATION_MIN * float(c.coef_cos[0]):
+        by_corners = _by_corners(rim, corners, L_rim, q, Lmax, cue_rim, cue_int)
+        if by_corners is not None:
+            return by_corners
         return FoldCount("axisymmetric", None, float("nan"), float(1.0 / (1.0 + np.exp(min(Lmax, 50.0)))), (), Lmax,
                          cue_rim, cue_cor, cue_int)
     logs = np.concatenate([[0.0], L[ok]])
@@ -206,6 +252,28 @@ def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit, ellipse=None
     conf = float(p[cand == best][0] * agree)
     angles = _corner_angles(rim, best, q)
     return FoldCount("polygonal", best, sd, conf, angles, Lmax, cue_rim, cue_cor, cue_int)
+
+
+def _by_corners(rim: RimFit, corners: RimCorners | None, L_rim: np.ndarray, q: np.ndarray, evidence: float,
+                cue_rim, cue_int) -> FoldCount | None:
+    """The count where the rim spectrum alone does not make the rim a polygon but its shape does: at
+    least FOLDS_MIN visible corners (corners.p_polygonal >= 1/2; module docstring). W is the corner
+    counter's most probable count or a neighbour of it, whichever the rim spectrum supports best (a
+    rounded corner beside a mislocated point can be split or merged); sd from the count's distribution
+    and that choice, confidence p_polygonal times the fraction of cues within one fold. None otherwise."""
+    if corners is None or corners.p_polygonal < 0.5:
+        return None
+    cand = corners.folds_candidate
+    near = [w for w in (cand - 1, cand, cand + 1) if W_MIN <= w <= W_MAX and np.isfinite(L_rim[w])]
+    best = max(near, key=lambda w: L_rim[w]) if near else cand
+    cues = [x for x in (cue_rim, cue_int / 2.0 if cue_int is not None and abs(cue_int - 2 * best) <= 1 else cue_int)
+            if x is not None]
+    dev = np.array([x - best for x in cues], float)
+    agree = float(np.mean(np.abs(dev) <= 1)) if dev.size else 1.0
+    var_c = float(np.mean(dev ** 2)) if dev.size else 0.0
+    sd = float(np.sqrt(corners.folds_sd ** 2 + (best - cand) ** 2 + var_c))
+    return FoldCount("polygonal", best, sd, corners.p_polygonal * agree, _corner_angles(rim, best, q),
+                     evidence, cue_rim, cand, cue_int, by_corners=True)
 
 
 def _corner_angles(rim: RimFit, w: int, q: np.ndarray) -> tuple:

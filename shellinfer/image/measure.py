@@ -13,13 +13,12 @@ from .folds import count_creases, count_folds
 from .io import read_pages
 from .outline import find_candidates, refine_outline
 from .fitting import fit_fourier
-from .rim import RIM_SEARCH_LO, find_rim, fourier_order
+from .rim import CLIPPED_MIN, RIM_SEARCH_LO, find_rim, fourier_order, radial_bin
 from .tilt import estimate_tilt, rim_in_frame
 
 log = logging.getLogger(__name__)
 
 NAN = float("nan")
-CLIPPED_MIN = 0.05  # fraction of azimuths at the search limit above which the rim radius is censored
 # Outline harmonic (order >= 2, relative to R) above which the silhouette is not a sphere's: the depression
 # reaches the outline. Solver shells (gamma 9330): 0.5 % with the rim at 0.89 R, 1.1 % at 0.92 R, 3.6-4.8 %
 # deeper; spheres and procedural dimples (silhouette exactly round) at most 0.7 % (matte edge bias).
@@ -256,14 +255,14 @@ def _with_rim(img, fit, rim, base, r_sd, deformed_note) -> CapsuleMeasurement:
     fold_rim, ellipse = rim, None
     if tilt is not None and tilt.used and not deformed_note:
         frame = rim_in_frame(rim, tilt, fit.x, fit.y)
-        corr = max(1.0, 2.0 * max(1.0, fit.r / 256.0) / (2 * np.pi * tilt.ellipse.a / len(rim.phi)))
+        corr = max(1.0, 2.0 * radial_bin(fit.r) / (2 * np.pi * tilt.ellipse.a / len(rim.phi)))
         order = fourier_order(frame)
         curve = fit_fourier(rim.phi, frame, order, corr_len=corr) if order >= 2 else None
         if curve is not None:
             e = ellipse = tilt.ellipse
             fold_rim = replace(rim, r_px=frame, curve=curve)
             rim_x, rim_y = e.cx, e.cy
-            dr = max(1.0, fit.r / 256.0)
+            dr = radial_bin(fit.r)
             r_rim, r_rim_sd = e.a, math.hypot(e.a_sd, 0.5 * dr)
             th, th_sd = tilt.theta, tilt.theta_sd
             dv, dv_sd = dv_over_v_angle(th, th_sd)
@@ -271,7 +270,8 @@ def _with_rim(img, fit, rim, base, r_sd, deformed_note) -> CapsuleMeasurement:
                     "rim's ellipse")
     if tilt is not None and tilt.note:
         note = "; ".join(x for x in (note, tilt.note) if x)
-    fc = count_folds(img, fit.x, fit.y, fold_rim, ellipse=ellipse)
+    # Rim points are located sub-bin by a parabola: half a radial bin is their location error.
+    fc = count_folds(img, fit.x, fit.y, fold_rim, ellipse=ellipse, noise_px=0.5 * radial_bin(fit.r))
     c = fold_rim.curve
     k = np.arange(len(c.coef_cos))
     modulation = float(np.sqrt(np.sum(c.coef_cos[k >= 2] ** 2 + c.coef_sin[k >= 2] ** 2) / 2) / float(c.coef_cos[0]))
@@ -285,10 +285,12 @@ def _with_rim(img, fit, rim, base, r_sd, deformed_note) -> CapsuleMeasurement:
     tips = _tips(fold_rim, ellipse, fit, angles)
     if ellipse is not None:
         angles = tuple(float(math.atan2(-(y - rim_y), x - rim_x) % (2 * math.pi)) for x, y in tips)
-    if deformed_note and fc.state != "polygonal" and fit.modulation_order >= 3:
+    if deformed_note and (fc.state != "polygonal" or fc.by_corners) and fit.modulation_order >= 3:
         # An axisymmetric shell has a round silhouette face-on: a k-fold outline (k >= 3, >= 1 % of R)
-        # is itself the corners' signature (solver shells: k = W on all deep states) when the rim cues
-        # failed; k could still be a multiple or divisor of W, hence sd 1 and confidence 0.5.
+        # is itself the corners' signature (solver shells: k = W on all deep states) when the rim's
+        # spectrum failed (the feature found inside such an outline is the dimple's inner wall, whose
+        # corners are not the rim's); k could still be a multiple or divisor of W, hence sd 1 and
+        # confidence 0.5.
         folds, folds_sd, conf, state, angles, tips = fit.modulation_order, 1.0, 0.5, "polygonal", (), ()
         note += f"; W from the outline's {fit.modulation_order}-fold shape (rim cues: {fc.state})"
     tcols = {} if tilt is None else dict(tilt_rad=tilt.tilt_rad, tilt_sd_rad=tilt.tilt_sd_rad,

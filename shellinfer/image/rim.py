@@ -32,6 +32,13 @@ log = logging.getLogger(__name__)
 N_PHI = 720
 RIM_SEARCH_LO = 0.3  # inner end of the rim search, units of R
 FOURIER_ORDER = 48
+RADIAL_BINS = 256  # radial bin of the polar maps: R / RADIAL_BINS, at least one pixel
+CLIPPED_MIN = 0.05  # fraction of azimuths at the search limit above which the rim radius is censored
+
+
+def radial_bin(R: float) -> float:
+    """Radial bin (px) of the rim's polar map for a capsule of radius R px."""
+    return max(1.0, R / RADIAL_BINS)
 
 
 @dataclass(frozen=True)
@@ -383,7 +390,7 @@ def _locate_crest(P, path, s, pol):
 def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.Generator,
              edge_px: float = 2.0) -> RimFit:
     """Search the rim between 0.3 R and inside the outline band (R - max(0.08 R, 4 edge widths))."""
-    dr = max(1.0, R / 256.0)
+    dr = radial_bin(R)
     r_lo = RIM_SEARCH_LO * R
     r_hi = R - max(0.08 * R, 4.0 * edge_px)
     n_r = int((r_hi - r_lo) / dr) + 1
