@@ -44,6 +44,18 @@ except ImportError:  # pragma: no cover - depends on the install
     HAVE_PARDISO = False
 
 
+# PARDISO's input parameters (MKL's 1-based iparm numbers), mtype -2. iparm(1) = 1 makes PARDISO
+# read the others: with iparm(1) = 0 it silently replaces all of them by its defaults (so until
+# solver 0.9.0 the scaling, matching and 4 refinement steps set here were never used; what ran was
+# the defaults, which are kept below except iparm(8)). iparm(2) = 3: parallel nested dissection
+# (METIS); iparm(10) = 8: pivots perturbed at 1e-8; iparm(11) = iparm(13) = 0: no scaling or
+# weighted matching (measured on a buckled 10,242-vertex system with 3 constraint rows: no
+# perturbed pivot and solution residual 8e-12 without them; docs/solver.md); iparm(21) = 1:
+# Bunch-Kaufman 1x1/2x2 pivoting. iparm(8) = 0: no iterative refinement (the default is 2 steps,
+# each about a plain solve; PARDISO still refines twice when it had to perturb pivots).
+PARDISO_IPARM = {1: 1, 2: 3, 8: 0, 10: 8, 11: 0, 13: 0, 21: 1}
+
+
 def backend_name(prefer: str = "auto") -> str:
     if prefer == "scipy" or not HAVE_PARDISO:
         return "scipy-superlu"
@@ -145,10 +157,10 @@ class WorkCounters:
 class KKTSolver:
     """Factorise-and-solve the bordered system; one instance per mesh (pattern reuse).
 
-    PARDISO's symbolic analysis (ordering, scaling and weighted matching) is two thirds of a
+    PARDISO's symbolic analysis (the fill-reducing ordering) is two thirds of a
     factorisation at 10,242 vertices (measured 1.0 s of 1.5 s under load, 0.3 s of 0.45 s
     alone), and the pattern never changes: after ``analyse_every`` numerical factorisations
-    (phase 22) or whenever one needed perturbed pivots (iparm[13] > 0, when the old matching
+    (phase 22) or whenever one needed perturbed pivots (iparm[13] > 0, when the analysed pivot order
     no longer suits the values and the inertia could be off), the next factorisation redoes
     the analysis (phase 12). ``reanalyse()`` forces it. Until solver 0.5.2 Newton forced it
     once per equilibrium, which cost ~0.6 s per equilibrium at 10,242 vertices for nothing the
@@ -168,9 +180,8 @@ class KKTSolver:
         self._current = 0             # id of the factorisation PARDISO now holds
         if self.backend == "mkl-pardiso":
             ps = pypardiso.PyPardisoSolver(mtype=-2)
-            ps.set_iparm(11, 1)  # symmetric scaling and weighted matching: saddle-point systems
-            ps.set_iparm(13, 1)
-            ps.set_iparm(8, 4)   # iterative refinement steps
+            for i, value in PARDISO_IPARM.items():
+                ps.set_iparm(i, value)
             ps.set_statistical_info_off()
             self._pardiso = ps
             self._raw = hasattr(ps, "_call_pardiso") and hasattr(ps, "set_phase")
@@ -226,7 +237,7 @@ class KKTSolver:
                 self._current += 1
                 held = [self._current]  # id of this factorisation while PARDISO holds it
 
-                def _solve(b, refine, _K=K, _fid=held):
+                def _solve(b, _K=K, _fid=held):
                     if self._current != _fid[0]:  # PARDISO holds another matrix's factors now
                         t1 = time.perf_counter()
                         self.counters.factorizations += 1
@@ -240,24 +251,17 @@ class KKTSolver:
                         if not self._raw:  # pragma: no cover
                             return ps.solve(_K, b)
                         ps.set_phase(33)
-                        if refine:
-                            return ps._call_pardiso(_K, np.asfortranarray(np.asarray(b, dtype=np.float64)))
-                        steps = int(ps.iparm[7])
-                        ps.iparm[7] = 0
-                        try:
-                            return ps._call_pardiso(_K, np.asfortranarray(np.asarray(b, dtype=np.float64)))
-                        finally:
-                            ps.iparm[7] = steps
+                        return ps._call_pardiso(_K, np.asfortranarray(np.asarray(b, dtype=np.float64)))
 
                 def solve(b):
-                    return _solve(b, True)
+                    return _solve(b)
 
-                # As a preconditioner of another matrix (krylov.py): no iterative refinement, which
-                # would only refine towards this matrix's solution. Through _solve, not solve: an
-                # attribute of solve that refers back to solve is a reference cycle, which keeps
-                # every factorised matrix K alive until the cyclic garbage collector runs (measured:
-                # peak RSS 1,140 MB against 923 MB over the 10,242-vertex benchmark).
-                solve.precondition = lambda b: _solve(b, False)
+                # As a preconditioner of another matrix (krylov.py): the same solve (no iterative
+                # refinement, PARDISO_IPARM). Through _solve, not solve: an attribute of solve that
+                # refers back to solve is a reference cycle, which keeps every factorised matrix K
+                # alive until the cyclic garbage collector runs (measured: peak RSS 1,140 MB against
+                # 923 MB over the 10,242-vertex benchmark).
+                solve.precondition = _solve
                 # Whether PARDISO still holds this factorisation (else a solve refactorises first).
                 solve.is_current = lambda: self._current == held[0]
                 return solve, n_neg

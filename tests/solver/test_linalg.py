@@ -4,7 +4,7 @@ and inertia as fresh ones, and a solve from an older factorisation stays correct
 import numpy as np
 import pytest
 
-from shellinfer.solver.linalg import HAVE_PARDISO, BorderedPattern, KKTSolver
+from shellinfer.solver.linalg import HAVE_PARDISO, PARDISO_IPARM, BorderedPattern, KKTSolver
 from shellinfer.solver.material import Material
 from shellinfer.solver.model import build_model
 from shellinfer.solver.newton import NewtonSolver
@@ -59,3 +59,29 @@ def test_repeated_factorisations_agree_bitwise():
     b = np.concatenate([gE.ravel(), [0.0]])
     sols = [solver.kkt.factor(a, gV.reshape(-1, 1), 1.0)[0](b) for _ in range(6)]
     assert all(np.array_equal(s, sols[0]) for s in sols[1:])
+
+
+def test_pardiso_runs_with_the_parameters_set():
+    """PARDISO reads its iparm only when iparm(1) = 1; with iparm(1) = 0 (up to solver 0.9.0) it
+    replaced the matching, scaling and 4 refinement steps set by KKTSolver with its defaults (2
+    refinement steps per solve, read back after a factorisation). Now what runs is PARDISO_IPARM:
+    a solve does no iterative refinement (iparm(7), the steps done, is 0) and is still exact."""
+    m = build_model(Material(9330, 0.3), 642)
+    solver = NewtonSolver(m)
+    rng = np.random.default_rng(2)
+    x = m.geometry.x0 * 0.98 + 0.002 * rng.standard_normal(m.geometry.x0.shape)
+    E, gE, V, gV, HE, HV = m.derivatives(x)
+    a = HE.data - 0.2 * HV.data
+    kkt = solver.kkt
+    solve, n_neg = kkt.factor(a, gV, 0.0)
+    b = rng.standard_normal(m.n_dof + 1)
+    b[solver.pinned] = 0.0
+    sol = solve(b)
+    iparm = kkt._pardiso.iparm
+    for i, value in PARDISO_IPARM.items():
+        assert iparm[i - 1] == value, f"iparm({i})"
+    assert iparm[6] == 0  # refinement steps performed
+    D = _dense(kkt.pattern, a, gV, 0.0, m)
+    ref = np.linalg.solve(D, b)
+    np.testing.assert_allclose(sol, ref, rtol=1e-8, atol=1e-10 * np.abs(ref).max())
+    assert n_neg == int((np.linalg.eigvalsh(D) < 0).sum())
