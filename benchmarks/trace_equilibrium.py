@@ -1,6 +1,7 @@
 """Trace the Newton iterations of one equilibrium, continued from a deflation checkpoint.
 
     python benchmarks/trace_equilibrium.py DIR/checkpoint.npz [--step S] [--start tangent|secant|last]
+                                           [--debug] [--set NAME=VALUE ...]
 
 A diagnostic, not a test: it rebuilds the run's model and solver state from the checkpoint
 (solver/checkpoint.py), predicts the next equilibrium as the deflation would (tangent predictor by
@@ -8,14 +9,18 @@ default, or the secant / the last state), solves it and prints per iteration the
 force density / DeltaP_Landau), the energy, where the largest residual sits (vertex, its polar
 angle from the dimple axis against the rim's, whether it is one of the icosphere's 12 five-fold
 vertices) and the share of the squared residual on the 20 worst vertices, and per damped step the
-longest proposed move (edges) and the fraction of it taken by the line search. Gives the
-measurements quoted in docs/solver.md ("Slow post-buckling equilibria at high fvk").
+longest proposed move (edges) and the fraction of it taken by the line search. ``--set`` overrides
+NewtonSettings fields (e.g. ``krylov=true``), ``--debug`` adds Newton's own log (inertia, shifts).
+Gives the measurements quoted in docs/solver.md ("Slow post-buckling equilibria at high fvk",
+"Deep equilibria").
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -54,12 +59,25 @@ class TracingSolver(NewtonSolver):
         return x_new, trust_new, ok
 
 
+def _value(text: str):
+    """A NewtonSettings override's value: true/false, an int or a float."""
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
+    return int(text) if text.lstrip("-").isdigit() else float(text)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("checkpoint")
     ap.add_argument("--step", type=float, help="volume step (default: the checkpoint's next step)")
     ap.add_argument("--start", choices=("tangent", "secant", "last"), default="tangent")
+    ap.add_argument("--debug", action="store_true", help="also Newton's own debug log (saddles, shifts, extended steps)")
+    ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
+                    help="NewtonSettings fields to override (numbers or true/false), e.g. creep_iterations=1000")
     args = ap.parse_args(argv)
+    if args.debug:
+        logging.basicConfig(format="%(name)s %(message)s")
+        logging.getLogger("shellinfer.solver.newton").setLevel(logging.DEBUG)
     c = load_checkpoint(args.checkpoint)
     fp = c.fingerprint
     model = build_model(Material(fp["fvk"], fp["poisson"]), fp["vertices"], fp["bending"])
@@ -67,6 +85,7 @@ def main(argv=None):
     axis = np.asarray(ob.axis, float)
     polar = np.arccos(np.clip(model.geometry.x0 @ axis, -1.0, 1.0))
     newton = NewtonSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in fp["settings"]["newton"].items()})
+    newton = replace(newton, **{k: _value(v) for k, v in (a.split("=", 1) for a in args.set)})
     solver = TracingSolver(model, newton, polar)
     v0 = model.volume0
     v_last = v0 * (1.0 - c.dvs[-1])
@@ -84,6 +103,7 @@ def main(argv=None):
     print(f"fvk {fp['fvk']:g}, nu {fp['poisson']:g}, {fp['vertices']} vertices; from step {c.k} (dV/V {c.dvs[-1]:.4f}, "
           f"{ob.state}, W {ob.folds}, rim at {ob.rim_angle_rad:.3f} rad) to dV/V {dv_new:.4f}, start: {args.start} "
           f"(moves {np.linalg.norm(x - c.x_last, axis=1).max() / model.geometry.mean_edge_length:.2f} edges)")
+    before = solver.counters.as_dict()  # a restored solver continues the run's counters
     t0 = time.perf_counter()
     eq, _ = find_equilibrium(solver, x, v_t, cont, np.random.default_rng(0))
     wall = time.perf_counter() - t0
@@ -97,8 +117,12 @@ def main(argv=None):
         else:
             print(f"    damped step: proposed {row['proposed_edges']:.3f} edges, taken {row['fraction']:.3f}, ok {row['ok']}")
     print(f"converged {eq.converged}, stable {eq.stable}, {eq.iterations} iterations, "
-          f"{solver.counters.factorizations} factorisations, DeltaP/DeltaP_L {-eq.lam / model.material.landau_pressure:.6f}, "
+          f"{solver.counters.factorizations - before['factorizations']} factorisations, DeltaP/DeltaP_L {-eq.lam / model.material.landau_pressure:.6f}, "
           f"E {model.energy(eq.x):.8f}, {wall:.1f} s")
+    k = {name: v - before[name] for name, v in solver.counters.as_dict().items()}
+    if k["krylov_solves"]:
+        print(f"Krylov steps {k['krylov_solves']} ({k['krylov_iterations']} preconditioner applications, "
+              f"{k['krylov_fallbacks']} fell back, {k['krylov_seconds']:.1f} s)")
 
 
 if __name__ == "__main__":
