@@ -213,10 +213,9 @@ def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit, ellipse=None
     # (lighting or texture streaks only) is not a fold count.
     L = np.where(L_rim > 0, L, -np.inf)
     ok = np.isfinite(L)
-    corners = rim_corners(rim, noise_px)
     if not ok.any():
         best_rim = float(np.nanmax(np.where(np.isfinite(L_rim), L_rim, np.nan)))
-        by_corners = _by_corners(rim, corners, L_rim, q, best_rim, None, None)
+        by_corners = _by_corners(rim, noise_px, L_rim, q, best_rim, None, None)
         if by_corners is not None:
             return by_corners
         return FoldCount("axisymmetric", None, float("nan"), float(1.0 / (1.0 + np.exp(min(best_rim, 50.0)))), (),
@@ -229,7 +228,7 @@ def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit, ellipse=None
     cue_cor = _corner_count(rim)
     a_w = float(np.hypot(c.coef_cos[best], c.coef_sin[best])) if best < len(c.coef_cos) else 0.0
     if Lmax < EVIDENCE_MIN or a_w < MODULATION_MIN * float(c.coef_cos[0]):
-        by_corners = _by_corners(rim, corners, L_rim, q, Lmax, cue_rim, cue_int)
+        by_corners = _by_corners(rim, noise_px, L_rim, q, Lmax, cue_rim, cue_int)
         if by_corners is not None:
             return by_corners
         return FoldCount("axisymmetric", None, float("nan"), float(1.0 / (1.0 + np.exp(min(Lmax, 50.0)))), (), Lmax,
@@ -254,13 +253,14 @@ def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit, ellipse=None
     return FoldCount("polygonal", best, sd, conf, angles, Lmax, cue_rim, cue_cor, cue_int)
 
 
-def _by_corners(rim: RimFit, corners: RimCorners | None, L_rim: np.ndarray, q: np.ndarray, evidence: float,
+def _by_corners(rim: RimFit, noise_px: float, L_rim: np.ndarray, q: np.ndarray, evidence: float,
                 cue_rim, cue_int) -> FoldCount | None:
     """The count where the rim spectrum alone does not make the rim a polygon but its shape does: at
     least FOLDS_MIN visible corners (corners.p_polygonal >= 1/2; module docstring). W is the corner
     counter's most probable count or a neighbour of it, whichever the rim spectrum supports best (a
     rounded corner beside a mislocated point can be split or merged); sd from the count's distribution
     and that choice, confidence p_polygonal times the fraction of cues within one fold. None otherwise."""
+    corners = rim_corners(rim, noise_px)
     if corners is None or corners.p_polygonal < 0.5:
         return None
     cand = corners.folds_candidate
