@@ -58,6 +58,23 @@ class BlockMap:
     cuts: np.ndarray
 
 
+def block_pattern(stencil: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """CSC (indptr, indices) of the union of the face stencils' (18, 18) blocks over 3 N DOFs, the
+    same arrays as mesh.hessian_pattern's, from the F * 36 vertex pairs instead of the F * 324
+    entries: column 3 j + c holds rows 3 i + r for every vertex i sharing a stencil with j."""
+    N = n_vertices
+    v = stencil.astype(np.int64)
+    pairs = np.unique((v[:, None, :] * N + v[:, :, None]).ravel())  # column vertex * N + row vertex
+    col_vertex, row_vertex = pairs // N, pairs % N
+    start = np.searchsorted(col_vertex, np.arange(N + 1))  # vertex j's rows: pairs[start[j]:start[j + 1]]
+    rows3 = (3 * row_vertex[:, None] + np.arange(3)).ravel()
+    lengths = np.repeat(3 * np.diff(start), 3)  # every column of vertex j: 3 rows per row vertex
+    indptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    col = np.repeat(np.arange(3 * N, dtype=np.int64), lengths)
+    indices = rows3[3 * start[col // 3] + np.arange(len(col)) - indptr[col]]
+    return indptr, indices
+
+
 def slab_order(x0: np.ndarray, stencil: np.ndarray, slabs: int) -> tuple[np.ndarray, np.ndarray]:
     """(order, cuts) of BlockMap for ``slabs`` slabs of the rest positions x0 (N, 3)."""
     z = x0[:, 2]

@@ -214,3 +214,17 @@ def test_block_map_points_at_every_stencil_entry(model):
     assert np.array_equal(g.hess_indices[pos], np.broadcast_to(rows, pos.shape))
     col_of = np.repeat(np.arange(g.n_dof), np.diff(g.hess_indptr))
     assert np.array_equal(col_of[pos], cols)
+
+
+def test_block_pattern_is_the_geometry_pattern(model):
+    """energy/fused.py's vertex-pair construction of the Hessian pattern gives mesh.hessian_pattern's
+    (indptr, indices), on the icosphere and on a locally refined mesh."""
+    from shellinfer.solver.energy.fused import block_pattern
+    from shellinfer.solver.mesh import hessian_pattern
+    from shellinfer.solver.refine import adaptive_mesh, mark_band, refine
+
+    fine = refine(adaptive_mesh(model.geometry), mark_band(model.geometry, np.array([0.0, 0.0, 1.0]), 0.0, 0.8)).fine
+    for g in (model.geometry, fine.geometry):
+        indptr, indices, _ = hessian_pattern(g.stencil, g.n_vertices)
+        got = block_pattern(g.stencil, g.n_vertices)
+        assert np.array_equal(got[0], indptr) and np.array_equal(got[1], indices)
