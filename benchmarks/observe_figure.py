@@ -20,9 +20,11 @@ for ax, p in zip(axes, paths):
     xs, curv, ob = OR.observe_frame(x, f, rest)
     axis, f1, _ = axis_frame(np.asarray(ob.axis))
     col = plt.get_cmap("coolwarm")(0.5 + 0.5 * np.clip((curv - OR.CURVATURE_CENTRE) / OR.CURVATURE_SPAN, -1, 1))
-    OR._view(xs, f, axis, f1, col, ax, 1.0 if rest is not None else None)
+    # Enlarged to the rim (1 R) unless the rim reaches past 0.8 R (deep states: the whole projection).
+    OR._view(xs, f, axis, f1, col, ax, 1.0 if rest is not None and ob.rim_radius_over_r < 0.8 else None)
     dv = p.split("_dv")[-1][:5]
-    read = f"W {ob.folds}" if ob.state == "polygonal" else ob.state[:5] + "."
+    read = {"polygonal": f"W {ob.folds}", "multi": f"multi W {ob.folds}"}.get(
+        ob.state, ob.state[:5] + ".")
     ax.set_title(f"dV/V {dv}\nobserve: {read}, p_poly {ob.p_polygonal:.2f}", fontsize=7)
 fig.subplots_adjust(left=0, right=1, bottom=0, top=0.8, wspace=0.03)
 fig.savefig(out); print(out)
