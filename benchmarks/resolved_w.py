@@ -349,30 +349,41 @@ def latest(meta: dict) -> dict:
     return dict(meta, **{k: v for k, v in meta.get("reobserved", {}).items() if k in OBSERVED_FIELDS})
 
 
+START_COLUMNS = (("start W", "start_folds", "d"), ("level", "level", "d"), ("vertices", "vertices", "d"),
+                 ("E (kappa)", "energy_total", ".2f"), ("dE/E", "energy_change", "+.2%"),
+                 ("P/P_L", "pressure_over_landau", ".4f"), ("state", "state", ""), ("W", "folds", "d"),
+                 ("stable", "stable", ""), ("n_neg", "n_negative", ""), ("max hinge (deg)", "hinge_angle_max_deg", ".1f"),
+                 ("folded edges", "folded_edges", "d"), ("hold", "hold_force", ".3f"),
+                 ("Newton it.", "newton_iterations", "d"), ("factorisations", "factorizations", "d"),
+                 ("relax (s)", "relax_seconds", ".0f"), ("peak RSS (MB)", "peak_rss_mb", ".0f"),
+                 ("load", "load_average_start", ".1f"), ("commit", "commit", ""))
+
+
 def starts_table(max_level: int) -> str:
-    """Markdown table of every start's stored levels (folders start_w*): per level the energy,
-    the W read back (its state when not polygonal), the stability, the vertices and the dimple
-    hold's reaction (DeltaP_Landau)."""
+    """Markdown table of every start's stored levels (folders start_w*), a row per level: the W
+    read back, the stability, the dimple hold's reaction ("hold", DeltaP_Landau) and the cost;
+    dE/E against the start's level before; a level whose Newton did not converge has
+    "not converged" for its stability and no dE/E."""
     folders = sorted(HERE.glob("start_w*"), key=lambda p: int(p.name[len("start_w"):]))
-    head = "| start W | " + " | ".join(f"level {lv}: E (kappa) / W / stable / vertices / hold" for lv in range(max_level + 1))
-    rows = [head + " |", "|" + " --- |" * (max_level + 2)]
+    rows = ["| " + " | ".join(c[0] for c in START_COLUMNS) + " |", "|" + " --- |" * len(START_COLUMNS)]
     for f in folders:
         series = Series(f.name, int(f.name[len("start_w"):]))
-        cells = []
+        prev = None
         for lv in range(max_level + 1):
             m = stored(lv, series)
-            if m is None or not m.get("finished"):
-                cells.append("-" if m is None else f"did not finish in {m.get('timeout_s')} s")
-                continue
-            m = latest(m)
+            if m is None:
+                break
+            if not m.get("finished"):
+                rows.append(f"| {series.start} | {lv} | did not finish within {m.get('timeout_s')} s |"
+                            + " |" * (len(START_COLUMNS) - 3))
+                break
+            m = dict(latest(m), start_folds=series.start)
+            m["energy_change"] = None if prev is None or not m["converged"] else m["energy_total"] / prev - 1
             if not m["converged"]:
-                cells.append(f"no equilibrium (residual {m['residual']:.2g} after {m['newton_iterations']} "
-                             f"iterations, largest hinge {m['hinge_angle_max_deg']:.0f} deg) / {m['vertices']}")
-                continue
-            w = f"W {m['folds']}" if m["state"] == "polygonal" else m["state"]
-            cells.append(f"{m['energy_total']:.2f} / {w} / {'stable' if m['stable'] else 'not stable'} / "
-                         f"{m['vertices']} / {m['hold_force']:.3f}")
-        rows.append(f"| {series.start} | " + " | ".join(cells) + " |")
+                m["stable"] = "not converged"
+            cells = ["-" if m.get(k) is None else (format(m[k], fmt) if fmt else str(m[k])) for _, k, fmt in START_COLUMNS]
+            rows.append("| " + " | ".join(cells) + " |")
+            prev = m["energy_total"] if m["converged"] else None
     return "\n".join(rows)
 
 
