@@ -33,8 +33,8 @@ from .volume import face_terms as volume_face
 #: How close two assemblies of the same sums must be, max |a - b| / max |b| (a different order
 #: of the same floating-point additions; the tests and benchmarks/bench_derivatives.py).
 EQUAL_TO_ROUNDING = 1e-12
-#: Faces per slab below which the pass is not cut into slabs (10,242 vertices = 20,480 faces).
-FACES_PER_THREAD = 4096
+#: Fewest faces per slab: a slab must outweigh its thread's start (10,242 vertices = 20,480 faces).
+FACES_PER_SLAB = 4096
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,7 +90,7 @@ def block_map(stencil: np.ndarray, indptr: np.ndarray, indices: np.ndarray, x0: 
               slabs: int | None = None) -> BlockMap:
     """The BlockMap of ``stencil`` (F, 6) in the CSC pattern (indptr, indices) of 3N columns,
     found by binary search on the pattern's (column, row) keys, with ``slabs`` slabs of the rest
-    positions x0 (default numba's largest thread count, at most one per FACES_PER_THREAD faces);
+    positions x0 (default numba's largest thread count, at most one per FACES_PER_SLAB faces);
     ValueError when a stencil block is missing or a vertex's three columns differ in length."""
     n = len(indptr) - 1
     counts = np.diff(indptr)
@@ -103,7 +103,7 @@ def block_map(stencil: np.ndarray, indptr: np.ndarray, indices: np.ndarray, x0: 
     if np.any(base >= len(keys)) or np.any(keys[np.minimum(base, len(keys) - 1)] != want):
         raise ValueError("a face stencil's vertex block is not in the pattern")
     if slabs is None:
-        slabs = max(1, min(numba.config.NUMBA_NUM_THREADS, len(stencil) // FACES_PER_THREAD))
+        slabs = max(1, min(numba.config.NUMBA_NUM_THREADS, len(stencil) // FACES_PER_SLAB))
     order, cuts = slab_order(x0, stencil, slabs)
     return BlockMap(base=base, stride=np.ascontiguousarray(counts[0::3]), order=order, cuts=cuts)
 
