@@ -768,9 +768,8 @@ def _descend(solver: NewtonSolver, p: _Progress, lin: _Linearisation, cons: Cons
         # A long step with no descent although the tangent inertia is right (a near-singular
         # factorisation, likely; not established). Until 0.7.2 it was taken unchecked: at fvk 86390
         # a 6.1-edge one preceded an energy of 5.8e4 (from ~200) and a degenerate mesh
-        # (docs/solver.md "Folded faces").
-        log.info("no descent along a %.3g-edge Newton step (residual %.2e): attempt stopped", d_max / solver.h, lin.res)
-        return _End(p)
+        # (docs/solver.md "Folded faces"); until 0.9.0 it ended the attempt.
+        return _shortened_step(solver, p, lin, cons, d_max)
     if inherited and not p.reshifted:
         # The shift search started from a carried-over shift (earlier iterations, or an earlier
         # attempt's divergence) that can be orders too large: the step is then below the energy's
@@ -778,6 +777,31 @@ def _descend(solver: NewtonSolver, p: _Progress, lin: _Linearisation, cons: Cons
         # up (at most once per successful step).
         return replace(p, mu_pd=None, reshifted=True)
     return _End(p)
+
+
+def _shortened_step(solver: NewtonSolver, p: _Progress, lin: _Linearisation, cons: Constraints, d_max):
+    """A stable iterate whose long Newton step (``d_max``) found no descent: the step of A + mu I
+    instead (Levenberg-Marquardt), mu from shift_start x the stiffness scale up by shift_growth
+    until the tangent inertia is right and the step moves no vertex more than
+    unchecked_step_edges, with backtracking; the attempt ends when that finds no descent either.
+    Measured (docs/solver.md "Deep equilibria"): the benchmark's step to dV/V 0.745 met a 1.28-edge
+    Newton step with no descent at iteration 5 and was retried at half the volume step; with the
+    shortened step (mu 1e-6 x scale, 0.31 edge) it converged in 24 iterations."""
+    s = solver.settings
+    mu = s.shift_start * lin.scale
+    for _ in range(s.shift_tries):
+        solver.check_stop()
+        solve, n_neg = solver.kkt_for(lin.k).factor(lin.a_data, lin.G, mu)
+        d = _newton_direction(solver, solve, lin, p.x.shape)
+        if n_neg == lin.k and np.linalg.norm(d, axis=1).max() <= s.unchecked_step_edges * solver.h:
+            break
+        mu *= s.shift_growth
+    else:
+        return _End(p)
+    x_new, _, ok = solver._damped_step(p.x, d, cons, s.stable_step_edges)
+    log.info("no descent along a %.3g-edge Newton step (residual %.2e): shifted step (mu %.3g x scale), "
+             "descent %s", d_max / solver.h, lin.res, mu / lin.scale, ok)
+    return replace(p, x=x_new, reshifted=False) if ok else _End(p)
 
 
 def _full_step(solver: NewtonSolver, p: _Progress, d, d_max, solve, stop_on_saddle: bool) -> _Progress:

@@ -165,3 +165,29 @@ def test_a_carried_over_shift_neither_stalls_the_solve_nor_outlives_a_failed_att
     again, _ = find_equilibrium(solver, x, v_t, cont, np.random.default_rng(0))
     assert again.converged and again.iterations == ref.iterations
     assert model.energy(again.x) == pytest.approx(model.energy(ref.x), rel=1e-12)
+
+
+def test_a_long_step_without_descent_is_shortened_by_a_shift():
+    """A stable iterate whose long Newton step found no descent takes the step of A + mu I instead,
+    mu raised until no vertex moves more than unchecked_step_edges; it must lower the energy at
+    imposed volume (the attempt ended there up to solver 0.9.0). Here from a sphere shrunk 1 %
+    with 0.5 edge of seeded noise (642 vertices): its Newton step moves ~0.5-1 edge."""
+    from dataclasses import replace
+
+    from shellinfer.solver import newton
+
+    model = build_model(Material(9330, 0.3), 642)
+    solver = NewtonSolver(model, replace(newton.NewtonSettings(), unchecked_step_edges=0.05))
+    h = model.geometry.mean_edge_length
+    v_t = model.volume0 * 0.97
+    x = model.geometry.x0 * 0.99 + 0.5 * h * np.random.default_rng(4).uniform(-1, 1, model.geometry.x0.shape)
+    x = solver.project(x, v_t)
+    cons = solver.constraints(v_t, None)
+    lin = solver.linearise(x, cons)
+    p = newton._Progress(x=x, trust=2.0, mu_pd=None, eigvec=None, lin=lin)
+    d_max = np.linalg.norm(newton._newton_direction(solver, solver.inertia(lin)[0], lin, x.shape), axis=1).max()
+    assert d_max > 0.05 * h  # the full step would not be taken unchecked
+    out = newton._shortened_step(solver, p, lin, cons, d_max)
+    assert isinstance(out, newton._Progress)
+    assert np.linalg.norm(out.x - x, axis=1).max() <= 0.05 * h * 1.01
+    assert model.energy(out.x) < model.energy(x)
