@@ -3,7 +3,7 @@
     python benchmarks/bench_solver.py [--vertices 10242] [--fvk 9330] [--poisson 0.3] [--dv-max 0.8]
                                       [--bending koiter|cotangent|cotangent-perp] [--seed 0]
                                       [--old-python PATH] [--rounds 1] [--only new|old]
-                                      [--out DIR] [--resume] [--krylov]
+                                      [--out DIR] [--resume] [--krylov] [--keep DIR]
 
 Each deflation runs in its own process (its peak memory is its own): with ``--old-python`` (the
 interpreter of another install of shellinfer, e.g. a virtual environment whose package points at a
@@ -15,6 +15,7 @@ three costliest equilibria; then whether the two trajectories agree (same equili
 largest relative pressure and energy difference). Targets (issue 20): <= 60 s and <= 2 GB at 10,242
 vertices on 2 cores; <= 10 min and <= 6 GB at 40,962.
 
+``--keep DIR``: each run's trajectory and summary copied to DIR (the scratch folders are removed).
 ``--krylov``: the new solver with its Krylov steps (``NewtonSettings(krylov=True)``, off by default;
 docs/solver.md). ``--only new --out DIR --resume``: one run of the new solver writing its trajectory, summary and
 checkpoint to DIR, continued from DIR's checkpoint when there is one (long runs, e.g. 40,962
@@ -156,6 +157,7 @@ def main():
     ap.add_argument("--resume", action="store_true", help="--only with --out: continue from its checkpoint")
     ap.add_argument("--krylov", action="store_true",
                     help="the new solver with NewtonSettings(krylov=True) (Krylov steps on an earlier factorisation)")
+    ap.add_argument("--keep", help="copy each run's trajectory.csv and summary.json here (LABEL_ROUND_*)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -176,6 +178,10 @@ def main():
             r.update(label=label, round=k + 1, load_after=os.getloadavg()[0])
             print(f"  {label} round {k + 1}: {r['wall_s']:.1f} s, load {r['load_after']:.1f}; {json.dumps(r)}", flush=True)
             runs.append(r)
+            if args.keep:
+                Path(args.keep).mkdir(parents=True, exist_ok=True)
+                for name in ("trajectory.csv", "summary.json"):
+                    shutil.copy(Path(out) / name, Path(args.keep) / f"{label}_{k + 1}_{name}")
     show(runs)
     if "old" in labels and "new" in labels:
         new = next(r for r in runs if r["label"] == "new")
