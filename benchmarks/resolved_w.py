@@ -173,7 +173,8 @@ def _figures(model, eq, solver, ob_record) -> dict:
                 stable=None if eq.stable is None else bool(eq.stable),
                 n_negative=None if eq.n_negative is None else int(eq.n_negative), residual=float(eq.residual),
                 hold_force=float(eq.hold_force), state=r.state, folds=int(r.folds), folds_candidate=int(r.folds_candidate),
-                fold_snr=float(r.fold_snr), rim_angle_rad=r.rim_angle_rad, depth_over_r=r.depth_over_r,
+                fold_snr=float(r.fold_snr), folds_sd=float(r.folds_sd), p_polygonal=float(r.p_polygonal),
+                rim_angle_rad=r.rim_angle_rad, depth_over_r=r.depth_over_r,
                 hinge_angle_max_deg=r.hinge_angle_max_deg, folded_edges=int(r.folded_edges),
                 newton_iterations=int(eq.iterations), escapes=int(eq.escapes),
                 factorizations=int(c["factorizations"]), factor_seconds=float(c["factor_seconds"]))
@@ -352,7 +353,7 @@ def latest(meta: dict) -> dict:
 START_COLUMNS = (("start W", "start_folds", "d"), ("level", "level", "d"), ("vertices", "vertices", "d"),
                  ("E (kappa)", "energy_total", ".2f"), ("dE/E", "energy_change", "+.2%"),
                  ("P/P_L", "pressure_over_landau", ".4f"), ("state", "state", ""), ("W", "folds", "d"),
-                 ("stable", "stable", ""), ("n_neg", "n_negative", ""), ("max hinge (deg)", "hinge_angle_max_deg", ".1f"),
+                 ("W sd", "folds_sd", ".2f"), ("stable", "stable", ""), ("n_neg", "n_negative", ""), ("max hinge (deg)", "hinge_angle_max_deg", ".1f"),
                  ("folded edges", "folded_edges", "d"), ("hold", "hold_force", ".3f"),
                  ("Newton it.", "newton_iterations", "d"), ("factorisations", "factorizations", "d"),
                  ("relax (s)", "relax_seconds", ".0f"), ("peak RSS (MB)", "peak_rss_mb", ".0f"),
