@@ -208,8 +208,26 @@ def _coarse_state(level: int, series: Series, state0):
     return _load_arrays(level - 1, series)["x"]
 
 
-def run_level(level: int, max_vertices: int, series: Series = Series()):
-    """Compute one level of a series in this process and store it."""
+def _retry_level(mat, level: int, series: Series, state0, settings, rng):
+    """Newton again from a stored unconverged level's iterate, on its own mesh (rebuilt from the
+    stored marks), the dimple hold re-anchored there about the deflation's hold axis."""
+    from shellinfer.solver.model import model_on
+    from shellinfer.solver.newton import Continuation, NewtonSolver, find_equilibrium
+
+    mesh = mesh_chain(level, series)[level]
+    model = model_on(mat, mesh.geometry)
+    solver = NewtonSolver(model, settings.newton)
+    x = _load_arrays(level, series)["x"]
+    v_t = model.volume0 * (1.0 - state0.dv)
+    hold = None if state0.hold_axis is None else solver.hold_at(x, np.asarray(state0.hold_axis, float))
+    eq, _ = find_equilibrium(solver, model.project_volume(x, v_t), v_t, Continuation(hold=hold), rng)
+    return model, solver, eq, mesh
+
+
+def run_level(level: int, max_vertices: int, series: Series = Series(), retry: bool = False):
+    """Compute one level of a series in this process and store it (``retry``: a stored level
+    whose Newton did not converge, again from its last iterate; the first attempt's figures kept
+    under ``first_attempt``)."""
     from shellinfer.solver.deflate import DeflationSettings, _record, observe, relax_refined
     from shellinfer.solver.material import Material
     from shellinfer.solver.model import model_on
@@ -232,7 +250,18 @@ def run_level(level: int, max_vertices: int, series: Series = Series()):
                 bending="koiter", refine=asdict(rs), newton=asdict(settings.newton), versions=versions(),
                 commit=_commit(), deflation_steps=len(state0.records), deflation_wall_seconds=summary["wall_seconds"])
     meshes = mesh_chain(max(level - 1, 0), series)
-    if level == 0:
+    first = stored(level, series) if retry else None
+    if first is not None and first.get("finished") and not first.get("converged"):
+        marked = _load_arrays(level, series).get("marked")
+        t1 = time.perf_counter()
+        model, solver, eq, mesh = _retry_level(mat, level, series, state0, settings, rng)
+        meta.update(first_attempt={k: first.get(k) for k in ("newton_iterations", "residual", "energy_total",
+                                                           "relax_seconds", "commit", "marked", "max_generation")},
+                    marked=first.get("marked"), max_generation=first.get("max_generation"))
+        marked = None if marked is None else np.unpackbits(marked, count=len(meshes[-1].geometry.faces)).astype(bool)
+    elif retry:
+        raise SystemExit(f"level {level}: no stored unconverged level to retry")
+    elif level == 0:
         t1 = time.perf_counter()
         model, solver, eq = _relax_level0(mat, meshes[0], state0, series, settings, rng)
         marked = None
@@ -422,22 +451,29 @@ def main():
     ap.add_argument("--starts", action="store_true", help="print the table of every start's stored levels")
     ap.add_argument("--reobserve", action="store_true",
                     help="read the stored levels again with the installed observer, then print the table")
+    ap.add_argument("--retry", type=int, default=None, metavar="L",
+                    help="Newton again from stored level L's iterate when it did not converge")
     ap.add_argument("--level", type=int, default=None, help=argparse.SUPPRESS)  # one level, in this process
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     for name in ("shellinfer.solver.newton", "shellinfer.solver.linalg"):
-        logging.getLogger(name).setLevel(logging.WARNING)
+        logging.getLogger(name).setLevel(logging.INFO if args.retry is not None else logging.WARNING)
     series = series_of(args.series, args.start, args.amplitude)
     if args.level is not None:
-        run_level(args.level, args.max_vertices, series)
+        run_level(args.level, args.max_vertices, series, retry=args.retry is not None)
         return
+    if args.retry is not None:
+        cmd = [sys.executable, __file__, "--level", str(args.retry), "--retry", str(args.retry)] + series.args()
+        rc = subprocess.run(cmd, timeout=args.level_timeout).returncode
+        if rc:
+            raise SystemExit(rc)
     if args.starts:
         print(f"fvk {FVK:g}, nu {NU:g}, dV/V {DV}, W starts of amplitude {args.amplitude:g} (seed {SEED})")
         print(starts_table(args.levels))
         return
     if args.reobserve:
         reobserve(args.levels, series)
-    elif not args.table:
+    elif not args.table and args.retry is None:
         run_levels(args.levels, series, args.max_vertices, args.level_timeout)
     levels = [m for m in (stored(lv, series) for lv in range(args.levels + 1)) if m is not None]
     print(f"fvk {FVK:g}, nu {NU:g}, dV/V {DV}, from {VERTICES} vertices (seed {SEED}), series "
