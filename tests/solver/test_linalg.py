@@ -17,13 +17,19 @@ def _dense(pat, a_data, g, mu, m):
     return np.triu(K) + np.triu(K, 1).T
 
 
-def test_reused_analysis_matches_dense_solves():
+def _perturbed_system(seed: int, shrink: float, lam: float):
+    """A shrunk, seeded-noisy 642-vertex sphere (fvk 9330, nu 0.3): its Newton solver, generator,
+    volume gradient and the Hessian data A = H_E - lam H_V over the fixed pattern."""
     m = build_model(Material(9330, 0.3), 642)
     solver = NewtonSolver(m)
-    rng = np.random.default_rng(1)
-    x = m.geometry.x0 * 0.97 + 0.002 * rng.standard_normal(m.geometry.x0.shape)
+    rng = np.random.default_rng(seed)
+    x = m.geometry.x0 * shrink + 0.002 * rng.standard_normal(m.geometry.x0.shape)
     E, gE, V, gV, HE, HV = m.derivatives(x)
-    a = HE.data - 0.3 * HV.data
+    return m, solver, rng, gV, HE.data - lam * HV.data
+
+
+def test_reused_analysis_matches_dense_solves():
+    m, solver, rng, gV, a = _perturbed_system(seed=1, shrink=0.97, lam=0.3)
     pat = BorderedPattern(m.geometry.hess_indptr, m.geometry.hess_indices, solver.pinned)
     kkt = KKTSolver(pat, analyse_every=10)
     b = rng.standard_normal(m.n_dof + 1)
@@ -66,12 +72,7 @@ def test_pardiso_runs_with_the_parameters_set():
     replaced the matching, scaling and 4 refinement steps set by KKTSolver with its defaults (2
     refinement steps per solve, read back after a factorisation). Now what runs is PARDISO_IPARM:
     a solve does no iterative refinement (iparm(7), the steps done, is 0) and is still exact."""
-    m = build_model(Material(9330, 0.3), 642)
-    solver = NewtonSolver(m)
-    rng = np.random.default_rng(2)
-    x = m.geometry.x0 * 0.98 + 0.002 * rng.standard_normal(m.geometry.x0.shape)
-    E, gE, V, gV, HE, HV = m.derivatives(x)
-    a = HE.data - 0.2 * HV.data
+    m, solver, rng, gV, a = _perturbed_system(seed=2, shrink=0.98, lam=0.2)
     kkt = solver.kkt
     solve, n_neg = kkt.factor(a, gV, 0.0)
     b = rng.standard_normal(m.n_dof + 1)
