@@ -349,8 +349,6 @@ def table(levels: list[dict]) -> str:
     """Markdown table of the stored levels; dE/E and "resolved" (refine.Resolution: no folded
     faces, hinges below the bound, energy within 1 % and W unchanged one level up) against the
     next level."""
-    from shellinfer.solver.refine import RESOLVED_HINGE_DEG, Resolution
-
     levels = [latest(m) for m in levels]
     rows = []
     for i, m in enumerate(levels):
@@ -361,10 +359,7 @@ def table(levels: list[dict]) -> str:
         prev = levels[i - 1] if i else None
         m["energy_change"] = (m["energy_total"] / prev["energy_total"] - 1) if prev and prev.get("finished") else None
         nxt = levels[i + 1] if i + 1 < len(levels) and levels[i + 1].get("finished") else None
-        res = Resolution(m["folded_edges"], m["hinge_angle_max_deg"], RESOLVED_HINGE_DEG,
-                         None if nxt is None else abs(nxt["energy_total"] / m["energy_total"] - 1),
-                         m["folds"], None if nxt is None else nxt["folds"])
-        m["resolved"] = "?" if nxt is None else ("yes" if res.ok else "no")
+        m["resolved"] = resolved_cell(m, nxt)
         cells = []
         for _, key, fmt in COLUMNS:
             v = m.get(key)
@@ -372,6 +367,18 @@ def table(levels: list[dict]) -> str:
         rows.append("| " + " | ".join(cells) + " |")
     head = "| " + " | ".join(c[0] for c in COLUMNS) + " |\n|" + " --- |" * len(COLUMNS)
     return head + "\n" + "\n".join(rows)
+
+
+def resolved_cell(m: dict, nxt: dict | None) -> str:
+    """"yes"/"no" of refine.Resolution for level ``m`` against the same state one level up
+    (``nxt``, its latest reading); "?" without a converged level above."""
+    from shellinfer.solver.refine import RESOLVED_HINGE_DEG, Resolution
+
+    if nxt is None or not nxt.get("converged", True):
+        return "?"
+    res = Resolution(m["folded_edges"], m["hinge_angle_max_deg"], RESOLVED_HINGE_DEG,
+                     abs(nxt["energy_total"] / m["energy_total"] - 1), m["folds"], nxt["folds"])
+    return "yes" if res.ok else "no"
 
 
 def latest(meta: dict) -> dict:
@@ -386,28 +393,31 @@ START_COLUMNS = (("start W", "start_folds", "d"), ("level", "level", "d"), ("ver
                  ("folded edges", "folded_edges", "d"), ("hold", "hold_force", ".3f"),
                  ("Newton it.", "newton_iterations", "d"), ("factorisations", "factorizations", "d"),
                  ("relax (s)", "relax_seconds", ".0f"), ("peak RSS (MB)", "peak_rss_mb", ".0f"),
-                 ("load", "load_average_start", ".1f"), ("commit", "commit", ""))
+                 ("load", "load_average_start", ".1f"), ("resolved", "resolved", ""), ("commit", "commit", ""))
 
 
 def starts_table(max_level: int) -> str:
     """Markdown table of every start's stored levels (folders start_w*), a row per level: the W
     read back, the stability, the dimple hold's reaction ("hold", DeltaP_Landau) and the cost;
-    dE/E against the start's level before; a level whose Newton did not converge has
-    "not converged" for its stability and no dE/E."""
+    dE/E against the start's level before and "resolved" (refine.Resolution) against the level
+    after; a level whose Newton did not converge has "not converged" for its stability and no dE/E."""
     folders = sorted(HERE.glob("start_w*"), key=lambda p: int(p.name[len("start_w"):]))
     rows = ["| " + " | ".join(c[0] for c in START_COLUMNS) + " |", "|" + " --- |" * len(START_COLUMNS)]
     for f in folders:
         series = Series(f.name, int(f.name[len("start_w"):]))
+        metas = [stored(lv, series) for lv in range(max_level + 2)]  # one above, for "resolved"
         prev = None
         for lv in range(max_level + 1):
-            m = stored(lv, series)
+            m = metas[lv]
             if m is None:
                 break
             if not m.get("finished"):
                 rows.append(f"| {series.start} | {lv} | did not finish within {m.get('timeout_s')} s |"
                             + " |" * (len(START_COLUMNS) - 3))
                 break
-            m = dict(latest(m), start_folds=series.start)
+            nxt = metas[lv + 1] if metas[lv + 1] is not None and metas[lv + 1].get("finished") else None
+            m = dict(latest(m), start_folds=series.start,
+                     resolved=resolved_cell(latest(m), None if nxt is None else latest(nxt)))
             m["energy_change"] = None if prev is None or not m["converged"] else m["energy_total"] / prev - 1
             if not m["converged"]:
                 m["stable"] = "not converged"
