@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from ..errors import MeasurementError
-from .folds import count_creases, count_folds
+from .folds import CreaseCount, count_creases, count_folds
 from .io import read_pages
 from .outline import find_candidates, refine_outline
 from .fitting import fit_fourier
@@ -153,7 +153,7 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
         if not rim.found:
             if deformed and rim.coverage >= 0.75:
                 out.append(_creases_or_sphere(img, fit, rim, base, r_sd, f"{deformed_note}; rim not measured",
-                                              state="unknown"))
+                                              state="unknown", outline_k=fit.modulation_order))
             elif "not separable" in rim.reason and rim.coverage >= 0.75:
                 out.append(_creases_or_sphere(img, fit, rim, base, r_sd, rim.reason, state="unknown"))
             elif rim.coverage < 0.75 or "too small" in rim.reason:
@@ -179,13 +179,20 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
     return out
 
 
-def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=None) -> CapsuleMeasurement:
+def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=None,
+                       outline_k=0) -> CapsuleMeasurement:
     """No rim inside the searched band: a W-fold crease pattern across the disc (folds.count_creases, or
-    ``cc`` when already counted) makes it a deep polygonal depression with its rim in the band
-    [search limit, R] (rim radius and dV/V censored to that range); otherwise ``state`` (spherical,
-    dV/V 0, or unknown) with the note."""
+    ``cc`` when already counted), or else a k-fold outline (``outline_k`` >= 3), makes it a deep polygonal
+    depression with its rim in the band [search limit, R] (rim radius and dV/V censored to that range);
+    otherwise ``state`` (spherical, dV/V 0, or unknown) with the note."""
+    searched = np.isfinite(rim.search_limit_px)
     if cc is None:
-        cc = count_creases(img, fit.x, fit.y, fit.r) if np.isfinite(rim.search_limit_px) else None
+        cc = count_creases(img, fit.x, fit.y, fit.r) if searched else None
+    cue = "the creases"
+    if cc is None and outline_k >= 3 and searched:
+        # An axisymmetric shell keeps a round silhouette: a k-fold outline is the corners' signature (as in
+        # _with_rim; k could be a multiple or divisor of W: sd 1, confidence 0.5).
+        cc, cue = CreaseCount(outline_k, 1.0, 0.5, NAN, ()), f"the outline's {outline_k}-fold shape"
     if cc is None:
         if state == "spherical":
             return CapsuleMeasurement(**base, state="spherical", rim_angle_rad=0.0, dv_over_v=0.0, folds=0,
@@ -195,9 +202,10 @@ def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=No
     r_rim, r_rim_sd = 0.5 * (lo + fit.r), 0.5 * (fit.r - lo)
     th, dv, dv_sd = dv_over_v_cap(r_rim, fit.r, r_rim_sd, r_sd)
     seen = "only the dimple's inner wall traced" if rim.found else "no rim"
-    why = (f"{seen} inside {lo / fit.r:.2f} R, but {cc.folds} radial fold creases across the disc: a deep "
-           f"depression with its rim between {lo / fit.r:.2f} R and the outline; W from the creases, rim radius "
-           "and dV/V censored to that range")
+    sign = (f"{cc.folds} radial fold creases across the disc" if cue == "the creases"
+            else f"the outline is {cc.folds}-fold ({100 * fit.modulation:.1f} % of R)")
+    why = (f"{seen} inside {lo / fit.r:.2f} R, but {sign}: a deep depression with its rim between "
+           f"{lo / fit.r:.2f} R and the outline; W from {cue}, rim radius and dV/V censored to that range")
     cx, cy = fit.x, fit.y
     tips = tuple((cx + r_rim * math.cos(a), cy - r_rim * math.sin(a)) for a in cc.angles_rad)
     return CapsuleMeasurement(**base, state="polygonal", error=why, rim_x_px=cx, rim_y_px=cy, rim_radius_px=r_rim,
