@@ -203,9 +203,11 @@ def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=No
     th, dv, dv_sd = dv_over_v_cap(r_rim, fit.r, r_rim_sd, r_sd)
     seen = "only the dimple's inner wall traced" if rim.found else "no rim"
     sign = (f"{cc.folds} radial fold creases across the disc" if cue == "the creases"
-            else f"the outline is {cc.folds}-fold ({100 * fit.modulation:.1f} % of R)")
+            else f"the outline is {cc.folds}-fold")
     why = (f"{seen} inside {lo / fit.r:.2f} R, but {sign}: a deep depression with its rim between "
            f"{lo / fit.r:.2f} R and the outline; W from {cue}, rim radius and dV/V censored to that range")
+    if cue != "the creases":
+        why = f"{note}; {why}"
     cx, cy = fit.x, fit.y
     tips = tuple((cx + r_rim * math.cos(a), cy - r_rim * math.sin(a)) for a in cc.angles_rad)
     return CapsuleMeasurement(**base, state="polygonal", error=why, rim_x_px=cx, rim_y_px=cy, rim_radius_px=r_rim,
