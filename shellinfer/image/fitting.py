@@ -35,49 +35,46 @@ def _kasa(x, y):
     return cx, cy, np.sqrt(max(cx * cx + cy * cy - F, 1e-12))
 
 
-# An order-K Fourier series is determined only where no gap in the azimuths exceeds GAP_RESOLUTION * pi / K
-# (rim.fourier_order uses the same rule).
-GAP_RESOLUTION = 0.8
 # The W corners of a deep polygonal state push the crest to 1.05-1.09 R and the silhouette's W-fold harmonic
 # to 1-5 % of R (solver shells, docs/image.md): a larger outline harmonic is a fit that failed, not a shape.
 OUTLINE_MODULATION_BOUND = 0.1
 
 
-def max_gap(ph) -> float:
-    """Widest gap (radians) between the sorted azimuths ph, the wrap-around included."""
-    s = np.sort(np.mod(np.asarray(ph, float), 2 * np.pi))
-    return float(np.max(np.diff(np.concatenate([s, [s[0] + 2 * np.pi]])))) if s.size else 2 * np.pi
-
-
 def outline_modulation(x, y, fit: CircleFit, *, kmax: int = 12, corr_len: float = 1.0,
                        snr_min: float = 5.0) -> tuple[float, int]:
-    """Largest harmonic of the radial residuals d_i - r = sum_k a_k cos k phi + b_k sin k phi, 2 <= k <= K.
+    """Largest significant harmonic of the radial residuals d_i - r = sum_k a_k cos k phi + b_k sin k phi,
+    2 <= k <= kmax.
 
-    K is kmax or less where the inliers' widest azimuth gap cannot determine kmax harmonics (GAP_RESOLUTION:
-    an unbounded fit over a partial turn extrapolates into the gap, e.g. 2-fold amplitudes of 1e3 R on
-    capsules seen over 240 deg). Returns (sqrt(a_k^2 + b_k^2) / r, k) for the largest one if it exceeds
-    ``snr_min`` standard errors (residual scatter after the fit, sqrt(2 / n) per coefficient, inflated by
-    sqrt(corr_len)), else (0, 0); (NaN, 0) where K < 2 or the amplitude is beyond OUTLINE_MODULATION_BOUND.
+    A harmonic is significant when its Wald statistic z^2 = (a, b) C^-1 (a, b)^T exceeds ``snr_min``^2, C
+    the coefficients' covariance s^2 (A^T A)^-1 from the residual scatter s, inflated by corr_len: on a
+    full turn this is amplitude > snr_min sqrt(2 / n) s; over part of a turn the harmonics are poorly
+    determined in the gap and C says so (an unweighted test there read 2-fold amplitudes of 1e3-1e5 % of R
+    on small capsules seen over 240 deg). Returns (sqrt(a_k^2 + b_k^2) / r, k) for the largest significant
+    one, (0, 0) if none, (NaN, 0) if it is beyond OUTLINE_MODULATION_BOUND (a failed fit, not a shape).
     """
     x, y = np.asarray(x, float)[fit.inliers], np.asarray(y, float)[fit.inliers]
-    ph = np.arctan2(y - fit.y, x - fit.x)
-    kmax = int(min(kmax, GAP_RESOLUTION * np.pi / max_gap(ph)))
-    if kmax < 2:
-        return float("nan"), 0
     if len(x) < 4 * kmax + 8:
         return 0.0, 0
+    ph = np.arctan2(y - fit.y, x - fit.x)
     res = np.hypot(x - fit.x, y - fit.y) - fit.r
     k = np.arange(1, kmax + 1)
     A = np.column_stack([np.ones_like(ph), np.cos(ph[:, None] * k), np.sin(ph[:, None] * k)])
     coef, *_ = np.linalg.lstsq(A, res, rcond=None)
-    amp = np.hypot(coef[1:kmax + 1], coef[kmax + 1:])[1:]  # orders 2..kmax
-    se = np.std(res - A @ coef) * np.sqrt(2.0 / len(x) * max(corr_len, 1.0))
-    j = int(np.argmax(amp))
-    if not amp[j] > snr_min * se:
+    s2 = np.mean((res - A @ coef) ** 2) * max(corr_len, 1.0)
+    cov = s2 * np.linalg.pinv(A.T @ A)
+    amp, z2 = np.zeros(kmax - 1), np.zeros(kmax - 1)
+    for i, kk in enumerate(range(2, kmax + 1)):
+        j = [kk, kmax + kk]  # columns of cos k phi, sin k phi
+        v = coef[j]
+        amp[i] = np.hypot(*v)
+        z2[i] = v @ np.linalg.pinv(cov[np.ix_(j, j)]) @ v if s2 > 0 else np.inf
+    sig = z2 > snr_min ** 2
+    if not sig.any():
         return 0.0, 0
-    if amp[j] / fit.r > OUTLINE_MODULATION_BOUND:
+    i = int(np.argmax(np.where(sig, amp, -1.0)))
+    if amp[i] / fit.r > OUTLINE_MODULATION_BOUND:
         return float("nan"), 0
-    return float(amp[j] / fit.r), j + 2
+    return float(amp[i] / fit.r), i + 2
 
 
 def fit_circle(x, y, *, corr_len: float = 1.0, n_iter: int = 6) -> CircleFit | None:

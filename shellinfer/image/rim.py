@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .fitting import GAP_RESOLUTION, FourierCurve, fit_fourier
+from .fitting import FourierCurve, fit_fourier
 from .sampling import sample_blurred
 
 log = logging.getLogger(__name__)
@@ -76,7 +76,7 @@ def fourier_order(r: np.ndarray) -> int:
     n = len(r)
     have = np.nonzero(np.isfinite(r))[0]
     gap = (np.max(np.diff(np.concatenate([have, [have[0] + n]]))) if have.size else n) * 2 * np.pi / n
-    return int(min(FOURIER_ORDER, GAP_RESOLUTION * np.pi / gap))
+    return int(min(FOURIER_ORDER, 0.8 * np.pi / gap))
 
 
 def polar_map(img, cx, cy, r_lo, r_hi, n_r, n_phi=N_PHI, blur=0.0):
