@@ -42,39 +42,37 @@ OUTLINE_MODULATION_BOUND = 0.1
 
 def outline_modulation(x, y, fit: CircleFit, *, kmax: int = 12, corr_len: float = 1.0,
                        snr_min: float = 5.0) -> tuple[float, int]:
-    """Largest significant harmonic of the radial residuals d_i - r = sum_k a_k cos k phi + b_k sin k phi,
-    2 <= k <= kmax.
+    """Largest significant harmonic of the radial residuals d_i - r, orders 2 <= k <= kmax.
 
-    A harmonic is significant when its Wald statistic z^2 = (a, b) C^-1 (a, b)^T exceeds ``snr_min``^2, C
-    the coefficients' covariance s^2 (A^T A)^-1 from the residual scatter s, inflated by corr_len: on a
-    full turn this is amplitude > snr_min sqrt(2 / n) s; over part of a turn the harmonics are poorly
-    determined in the gap and C says so (an unweighted test there read 2-fold amplitudes of 1e3-1e5 % of R
-    on small capsules seen over 240 deg). Returns (sqrt(a_k^2 + b_k^2) / r, k) for the largest significant
-    one, (0, 0) if none, (NaN, 0) if it is beyond OUTLINE_MODULATION_BOUND (a failed fit, not a shape).
+    Order k is read from the fit of sum_{j <= k} a_j cos j phi + b_j sin j phi (the orders above it left in
+    the residual) and is significant when its Wald statistic z^2 = (a_k, b_k) C^-1 (a_k, b_k)^T exceeds
+    ``snr_min``^2, C the coefficients' covariance s^2 (A^T A)^-1 from that fit's residual scatter s,
+    inflated by corr_len. On a full turn this is a_k > snr_min sqrt(2 / n) s (orthogonal harmonics); over
+    part of a turn C grows where the gap leaves an order undetermined, and a fit of all kmax orders at once
+    lets them trade off in the gap (small capsules seen over 240 deg read 2-fold amplitudes of 1e3-1e5 % of
+    R so). Returns (sqrt(a_k^2 + b_k^2) / r, k) for the largest significant one, (0, 0) if none, (NaN, 0)
+    if it is beyond OUTLINE_MODULATION_BOUND (a failed fit, not a shape).
     """
     x, y = np.asarray(x, float)[fit.inliers], np.asarray(y, float)[fit.inliers]
     if len(x) < 4 * kmax + 8:
         return 0.0, 0
     ph = np.arctan2(y - fit.y, x - fit.x)
     res = np.hypot(x - fit.x, y - fit.y) - fit.r
-    k = np.arange(1, kmax + 1)
-    A = np.column_stack([np.ones_like(ph), np.cos(ph[:, None] * k), np.sin(ph[:, None] * k)])
-    coef, *_ = np.linalg.lstsq(A, res, rcond=None)
-    s2 = np.mean((res - A @ coef) ** 2) * max(corr_len, 1.0)
-    cov = s2 * np.linalg.pinv(A.T @ A)
-    amp, z2 = np.zeros(kmax - 1), np.zeros(kmax - 1)
-    for i, kk in enumerate(range(2, kmax + 1)):
-        j = [kk, kmax + kk]  # columns of cos k phi, sin k phi
-        v = coef[j]
-        amp[i] = np.hypot(*v)
-        z2[i] = v @ np.linalg.pinv(cov[np.ix_(j, j)]) @ v if s2 > 0 else np.inf
-    sig = z2 > snr_min ** 2
-    if not sig.any():
-        return 0.0, 0
-    i = int(np.argmax(np.where(sig, amp, -1.0)))
-    if amp[i] / fit.r > OUTLINE_MODULATION_BOUND:
+    best = (0.0, 0)
+    for k in range(2, kmax + 1):
+        j = np.arange(1, k + 1)
+        A = np.column_stack([np.ones_like(ph), np.cos(ph[:, None] * j), np.sin(ph[:, None] * j)])
+        coef, *_ = np.linalg.lstsq(A, res, rcond=None)
+        s2 = np.mean((res - A @ coef) ** 2) * max(corr_len, 1.0)
+        cols = [k, 2 * k]  # cos k phi, sin k phi
+        v = coef[cols]
+        cov = s2 * np.linalg.pinv(A.T @ A)[np.ix_(cols, cols)]
+        z2 = v @ np.linalg.pinv(cov) @ v if s2 > 0 else np.inf
+        if z2 > snr_min ** 2 and np.hypot(*v) > best[0]:
+            best = (float(np.hypot(*v)), k)
+    if best[0] / fit.r > OUTLINE_MODULATION_BOUND:
         return float("nan"), 0
-    return float(amp[i] / fit.r), i + 2
+    return best[0] / fit.r, best[1]
 
 
 def fit_circle(x, y, *, corr_len: float = 1.0, n_iter: int = 6) -> CircleFit | None:
