@@ -23,6 +23,10 @@ NAN = float("nan")
 # reaches the outline. Solver shells (gamma 9330): 0.5 % with the rim at 0.89 R, 1.1 % at 0.92 R, 3.6-4.8 %
 # deeper; spheres and procedural dimples (silhouette exactly round) at most 0.7 % (matte edge bias).
 OUTLINE_MODULATION_MAX = 0.01
+# W read from a k-fold outline (k >= 3) alone: k = W on the solver's deep states, but it could be a multiple or
+# divisor of W, hence the fold sd and the confidence given to such a count.
+OUTLINE_FOLDS_SD = 1.0
+OUTLINE_FOLDS_CONFIDENCE = 0.5
 
 
 def dv_over_v_cap(rim_radius, radius, rim_radius_sd=0.0, radius_sd=0.0):
@@ -191,8 +195,9 @@ def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=No
     cue = "the creases"
     if cc is None and outline_k >= 3 and searched:
         # An axisymmetric shell keeps a round silhouette: a k-fold outline is the corners' signature (as in
-        # _with_rim; k could be a multiple or divisor of W: sd 1, confidence 0.5).
-        cc, cue = CreaseCount(outline_k, 1.0, 0.5, NAN, ()), f"the outline's {outline_k}-fold shape"
+        # _with_rim, with the same sd and confidence).
+        cc = CreaseCount(outline_k, OUTLINE_FOLDS_SD, OUTLINE_FOLDS_CONFIDENCE, NAN, ())
+        cue = f"the outline's {outline_k}-fold shape"
     if cc is None:
         if state == "spherical":
             return CapsuleMeasurement(**base, state="spherical", rim_angle_rad=0.0, dv_over_v=0.0, folds=0,
@@ -299,9 +304,9 @@ def _with_rim(img, fit, rim, base, r_sd, deformed_note) -> CapsuleMeasurement:
         # An axisymmetric shell has a round silhouette face-on: a k-fold outline (k >= 3, >= 1 % of R)
         # is itself the corners' signature (solver shells: k = W on all deep states) when the rim's
         # spectrum failed (the feature found inside such an outline is the dimple's inner wall, whose
-        # corners are not the rim's); k could still be a multiple or divisor of W, hence sd 1 and
-        # confidence 0.5.
-        folds, folds_sd, conf, state, angles, tips = fit.modulation_order, 1.0, 0.5, "polygonal", (), ()
+        # corners are not the rim's); OUTLINE_FOLDS_SD and OUTLINE_FOLDS_CONFIDENCE say how sure.
+        folds, folds_sd, conf, state, angles, tips = (fit.modulation_order, OUTLINE_FOLDS_SD,
+                                                       OUTLINE_FOLDS_CONFIDENCE, "polygonal", (), ())
         note += f"; W from the outline's {fit.modulation_order}-fold shape (rim cues: {fc.state})"
     tcols = {} if tilt is None else dict(tilt_rad=tilt.tilt_rad, tilt_sd_rad=tilt.tilt_sd_rad,
                                          tilt_azimuth_rad=tilt.azimuth_rad, rim_axis_ratio=tilt.axis_ratio,
