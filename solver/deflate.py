@@ -355,17 +355,25 @@ def lobed_start(model: ShellModel, axis: np.ndarray, folds: int, amplitude: floa
 
 
 def relax_refined(model: ShellModel, solver: NewtonSolver, state: DeflationState, step, settings: DeflationSettings,
-                  rng: np.random.Generator):
+                  rng: np.random.Generator, budget=None):
     """The state's last equilibrium carried over one refinement ``step`` (refine.Refinement of
     ``state.mesh``, or of the initial mesh's labelled copy) and relaxed there at the same dV/V of
     the fine mesh's own rest volume: the fine model, a fresh NewtonSolver (``solver``'s stop check
     and work counters continued), the positions mapped (refine.refine_state; Hermite-lifted when
     settings.refine.lift) and projected onto that volume, the state restored
     (state.restore_solver: hold re-anchored about ``hold_axis``, generator), then Newton.
+    ``budget`` (budget.WallBudget, None: none): Newton stops when it passes, raising
+    budget.WallBudgetReached with the iterate and its constraints, from which budget.continue_from
+    goes on (the resolved-W study's resumable levels).
     Returns (fine model, fine solver, mapped state, equilibrium, continuation)."""
+    from .budget import BudgetedSolver
+
     lift = settings.refine.lift if settings.refine is not None else True
     fine = model_on(model.material, step.fine.geometry, model.bending_form)
-    fine_solver = NewtonSolver(fine, settings.newton, stop_check=solver.stop_check)
+    if budget is None:
+        fine_solver = NewtonSolver(fine, settings.newton, stop_check=solver.stop_check)
+    else:
+        fine_solver = BudgetedSolver(fine, settings.newton, stop_check=solver.stop_check, budget=budget)
     v_t = fine.volume0 * (1.0 - state.dv)
     mapped = refine_state(state, step, lift=lift)
     mapped = mapped.with_positions(fine.project_volume(mapped.x_last, v_t), mapped.x_prev)

@@ -440,3 +440,41 @@ def test_cli_refine_options_are_checked_in_one_line(tmp_path, capsys):
         assert main(base + extra) == 2
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_relaxation_stopped_by_its_wall_budget_continues_to_the_same_equilibrium(refined_run):
+    """The resolved-W study's resumable levels (solver/budget.py): the deflation's refined state
+    refined once more (its own marks, a second level) and relaxed by relax_refined, once without a
+    budget and once with one that passes at its fourth clock reading (a counting clock: the start
+    of Newton's third iteration, deterministic; the uninterrupted solve takes 4). The stopped solve hands back an iterate
+    between the mapped start and the equilibrium, under the constraints it was solved at; Newton
+    continued from it (budget.continue_from) ends at the uninterrupted run's equilibrium."""
+    from shellinfer.solver.budget import WallBudget, WallBudgetReached, continue_from
+    from shellinfer.solver.deflate import model_of_state, relax_refined
+
+    _, checkpoints, _, _ = refined_run
+    state = checkpoints[-1].state
+    model = model_of_state(build_model(Material(DEFL_FVK, DEFL_NU), DEFL_NV), state)
+    rs = dataclasses.replace(DEFL_REFINE, max_levels=2, max_vertices=20000)
+    masks = R.deflation_marks(state.mesh, state.x_last, rs, observe(model, state.x_last))
+    step = R.refine(state.mesh, np.logical_or.reduce(list(masks.values())))
+    settings = dataclasses.replace(DEFL_SETTINGS, refine=rs)
+
+    def relax(budget=None):
+        return relax_refined(model, NewtonSolver(model), state, step, settings, np.random.default_rng(0), budget)
+
+    fine, _, mapped, full, _ = relax()
+    assert full.converged and full.stable and full.iterations >= 3
+    reads = iter(range(1000))
+    with pytest.raises(WallBudgetReached) as stop:
+        relax(WallBudget(deadline=2.5, clock=lambda: next(reads)))
+    stopped = stop.value.stopped
+    assert stopped.linearisations == 3  # the predictor's refactorisation, then Newton's first two iterations
+    assert stopped.v_target == pytest.approx(fine.volume0 * (1 - state.dv), rel=1e-14)
+    assert stopped.hold is not None and np.allclose(stopped.hold.axis, state.hold_axis)
+    start_gap = np.abs(mapped.x_last - full.x).max()
+    assert 0 < np.abs(stopped.x - full.x).max() < start_gap and np.abs(stopped.x - mapped.x_last).max() > 0
+    again, _ = continue_from(NewtonSolver(fine), stopped, np.random.default_rng(0))
+    assert again.converged and again.stable and again.n_negative == full.n_negative
+    assert fine.energy(again.x) == pytest.approx(fine.energy(full.x), rel=1e-10)
+    assert np.abs(again.x - full.x).max() < 1e-6
