@@ -58,39 +58,53 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent / "resolved_w"
+#: FVK is the default Foppl-von Karman number, whose series are stored in resolved_w/ itself; another
+#: one's (--fvk) under resolved_w/fvkF/ (deflation and series alike).
 FVK, NU, VERTICES, DV = 6.06e4, 0.5, 2562, 0.6
 SEED = 0
+#: Seconds a level process keeps, after its relaxation's wall budget, for the Newton iteration under
+#: way (the budget is checked at the start of one; 10-60 s on ~80,000 vertices at load 3-9), the
+#: observer and the files, so that a stopped level is stored before the process limit.
+BUDGET_MARGIN_S = 150.0
 #: Lobe amplitude of a W start's opening angle, theta0 (1 + a cos(W phi)) (tests/solver/test_fold_probe.py's).
 START_AMPLITUDE = 0.06
 
 log = logging.getLogger("resolved_w")
 
 
+def fvk_root(fvk: float) -> Path:
+    """The folder of one fvk's deflation and series: resolved_w/ for FVK, resolved_w/fvkF/ else."""
+    return HERE if fvk == FVK else HERE / f"fvk{fvk:g}"
+
+
 @dataclass(frozen=True)
 class Series:
     """One start and the folder its levels are stored in: ``start`` None is the deflation's state,
     W a Pogorelov cap with W lobes of amplitude ``amplitude``; ``name`` "" the first series
-    (resolved_w/ itself)."""
+    (the fvk's folder itself)."""
 
     name: str = ""
     start: int | None = None
     amplitude: float = START_AMPLITUDE
+    fvk: float = FVK
 
     @property
     def folder(self) -> Path:
-        return HERE / self.name if self.name else HERE
+        root = fvk_root(self.fvk)
+        return root / self.name if self.name else root
 
     def args(self) -> list[str]:
         """The command-line options that name this series (for a level's own process)."""
         out = ["--series", self.name] if self.name else []
+        out += [] if self.fvk == FVK else ["--fvk", repr(self.fvk)]
         return out + ([] if self.start is None else ["--start", str(self.start), "--amplitude", repr(self.amplitude)])
 
 
-def series_of(name: str | None, start: int | None, amplitude: float) -> Series:
+def series_of(name: str | None, start: int | None, amplitude: float, fvk: float = FVK) -> Series:
     """The series the command line names (a start's default folder start_wW)."""
     if start is not None and start < 3:
         raise SystemExit("--start: W >= 3 (the paper's polygonal states)")
-    return Series(name if name is not None else ("" if start is None else f"start_w{start}"), start, amplitude)
+    return Series(name if name is not None else ("" if start is None else f"start_w{start}"), start, amplitude, fvk)
 
 
 # -- stored levels ------------------------------------------------------------------------------
@@ -128,17 +142,21 @@ def _load_arrays(level: int, series: Series = Series()) -> dict:
 
 
 # -- level 0: the deflation -------------------------------------------------------------------------
-def deflated_state():
-    """The deflation's state at dV/V 0.6 (run or resumed here when not finished)."""
+def deflated_state(fvk: float = FVK):
+    """The deflation's state at dV/V 0.6 (run or resumed here when not finished: simulate
+    checkpoints every equilibrium and stops at a safe point on SIGTERM, so a deflation longer
+    than one process resumes, e.g. under ``timeout 1100 python resolved_w.py --fvk F --deflate``)."""
     from shellinfer.solver import simulate
     from shellinfer.solver.checkpoint import load_checkpoint
 
-    out = HERE / "deflation"
+    out = fvk_root(fvk) / "deflation"
     summary = out / "summary.json"
     done = summary.exists() and json.loads(summary.read_text()).get("stop_reason") == "reached dv_max"
     if not done:
-        simulate(FVK, NU, vertices=VERTICES, dv_max=DV, seed=SEED, out_dir=out, mesh_dv=(),
+        simulate(fvk, NU, vertices=VERTICES, dv_max=DV, seed=SEED, out_dir=out, mesh_dv=(),
                  resume=(out / "checkpoint.npz").exists())
+        if json.loads(summary.read_text()).get("stop_reason") != "reached dv_max":
+            raise SystemExit(f"{out}: the deflation stopped before dV/V {DV} (run again to resume)")
     return load_checkpoint(out / "checkpoint.npz").state, json.loads(summary.read_text())
 
 
@@ -180,15 +198,24 @@ def _figures(model, eq, solver, ob_record) -> dict:
                 factorizations=int(c["factorizations"]), factor_seconds=float(c["factor_seconds"]))
 
 
-def _relax_level0(mat, mesh, state0, series: Series, settings, rng):
+def _solver(model, settings, budget):
+    """Newton's workspace for a level: budgeted (budget.BudgetedSolver) when ``budget`` is given."""
+    from shellinfer.solver.budget import BudgetedSolver
+    from shellinfer.solver.newton import NewtonSolver
+
+    return NewtonSolver(model, settings.newton) if budget is None else BudgetedSolver(model, settings.newton,
+                                                                                       budget=budget)
+
+
+def _relax_level0(mat, mesh, state0, series: Series, settings, rng, budget=None):
     """Level 0 on the 2,562-vertex mesh: the deflation's last equilibrium re-solved (its inertia),
     or a W start (deflate.lobed_start) relaxed with the dimple held about the deflation's hold axis."""
     from shellinfer.solver.deflate import lobed_start
     from shellinfer.solver.model import model_on
-    from shellinfer.solver.newton import Continuation, NewtonSolver, find_equilibrium
+    from shellinfer.solver.newton import Continuation, find_equilibrium
 
     model = model_on(mat, mesh.geometry)
-    solver = NewtonSolver(model, settings.newton)
+    solver = _solver(model, settings, budget)
     v_t = model.volume0 * (1.0 - state0.dv)
     axis = None if state0.hold_axis is None else np.asarray(state0.hold_axis, float)
     if series.start is None:
@@ -208,37 +235,121 @@ def _coarse_state(level: int, series: Series, state0):
     return _load_arrays(level - 1, series)["x"]
 
 
-def _retry_level(mat, level: int, series: Series, state0, settings, rng):
+def _stopped_arrays(stopped) -> dict:
+    """What a retry needs of a level stopped by its wall budget, beside its positions: the volume
+    it was solved at and the dimple hold's axis and targets (kept, not re-anchored)."""
+    out = dict(v_target=np.array(stopped.v_target))
+    if stopped.hold is not None:
+        out.update(hold_axis=np.asarray(stopped.hold.axis, float), hold_targets=np.asarray(stopped.hold.targets, float))
+    return out
+
+
+def _stored_iterate(arrays: dict):
+    """The budget.StoppedIterate of a level stored by its wall budget (None: a level stored by
+    Newton's own stop, which has no v_target)."""
+    from shellinfer.solver.budget import StoppedIterate
+    from shellinfer.solver.newton import DimpleHold
+
+    if "v_target" not in arrays:
+        return None
+    hold = DimpleHold(arrays["hold_axis"], arrays["hold_targets"]) if "hold_targets" in arrays else None
+    return StoppedIterate(arrays["x"], float(arrays["v_target"]), hold, 0)
+
+
+def _retry_level(mat, level: int, series: Series, state0, settings, rng, budget=None):
     """Newton again from a stored unconverged level's iterate, on its own mesh (rebuilt from the
-    stored marks), the dimple hold re-anchored there about the deflation's hold axis."""
+    stored marks): from a wall-budget stop under the stopped solve's own constraints
+    (budget.continue_from); from a Newton stop with the dimple hold re-anchored there about the
+    deflation's hold axis and the volume projected (as before the budget existed)."""
+    from shellinfer.solver.budget import continue_from
     from shellinfer.solver.model import model_on
-    from shellinfer.solver.newton import Continuation, NewtonSolver, find_equilibrium
+    from shellinfer.solver.newton import Continuation, find_equilibrium
 
     mesh = mesh_chain(level, series)[level]
     model = model_on(mat, mesh.geometry)
-    solver = NewtonSolver(model, settings.newton)
-    x = _load_arrays(level, series)["x"]
+    solver = _solver(model, settings, budget)
+    arrays = _load_arrays(level, series)
+    stopped = _stored_iterate(arrays)
+    if stopped is not None:
+        eq, _ = continue_from(solver, stopped, rng)
+        return model, solver, eq, mesh
+    x = arrays["x"]
     v_t = model.volume0 * (1.0 - state0.dv)
     hold = None if state0.hold_axis is None else solver.hold_at(x, np.asarray(state0.hold_axis, float))
     eq, _ = find_equilibrium(solver, model.project_volume(x, v_t), v_t, Continuation(hold=hold), rng)
     return model, solver, eq, mesh
 
 
-def run_level(level: int, max_vertices: int, series: Series = Series(), retry: bool = False):
-    """Compute one level of a series in this process and store it (``retry``: a stored level
-    whose Newton did not converge, again from its last iterate; the first attempt's figures kept
-    under ``first_attempt``)."""
-    from shellinfer.solver.deflate import DeflationSettings, _record, observe, relax_refined
-    from shellinfer.solver.material import Material
+def _stopped_equilibrium(model, settings, stopped, iterations: int):
+    """An unconverged newton.Equilibrium at a stopped iterate (its residual, multiplier and hold
+    reaction from one gradient evaluation), for the level's figures."""
+    from shellinfer.solver.newton import Equilibrium, NewtonSolver
+
+    plain = NewtonSolver(model, settings.newton)
+    lin = plain.linearise(stopped.x, plain.constraints(stopped.v_target, stopped.hold), hessian=False)
+    return Equilibrium(stopped.x, lin.lam, False, None, None, iterations, 0, lin.res, lin.hold_force, lin.pin_reaction)
+
+
+#: A level's figures of one attempt, kept in its JSON under ``attempts`` (every process that worked
+#: on the level: the first, each continuation of a wall-budget stop, each --retry).
+ATTEMPT_FIELDS = ("stop_reason", "converged", "newton_iterations", "factorizations", "factor_seconds", "residual",
+                  "energy_total", "relax_seconds", "wall_seconds", "peak_rss_mb", "load_average_start",
+                  "load_average_end", "commit")
+
+
+def _attempts(previous: dict | None, meta: dict) -> dict:
+    """``attempts`` (the earlier ones of a stored level, then this one) and their totals."""
+    earlier = [] if previous is None else previous.get("attempts") or [{k: previous.get(k) for k in ATTEMPT_FIELDS}]
+    attempts = earlier + [{k: meta.get(k) for k in ATTEMPT_FIELDS}]
+    total = lambda k: sum(a.get(k) or 0 for a in attempts)  # noqa: E731
+    return dict(attempts=attempts, total_newton_iterations=total("newton_iterations"),
+                total_relax_seconds=total("relax_seconds"), total_wall_seconds=total("wall_seconds"))
+
+
+def _new_level(level, series, state0, mat, meshes, rs, settings, rng, budget, meta):
+    """Level L >= 1 from level L - 1: marked and refined here (the marks also into ``meta``);
+    returns the marks and the relaxation to run (relax_refined: carried over and relaxed), which
+    returns (fine model, its solver, equilibrium)."""
+    from shellinfer.solver.deflate import observe, relax_refined
     from shellinfer.solver.model import model_on
     from shellinfer.solver.newton import NewtonSolver
-    from shellinfer.solver.refine import RefineSettings, deflation_marks, refine
+    from shellinfer.solver.refine import deflation_marks, refine
+
+    x_prev = _coarse_state(level, series, state0)
+    coarse = model_on(mat, meshes[-1].geometry)
+    state = replace(state0, x_last=x_prev, x_prev=None, continuation=None, mesh=meshes[-1])
+    masks = deflation_marks(meshes[-1], x_prev, rs, observe(coarse, x_prev))
+    marked = np.logical_or.reduce(list(masks.values()))
+    step = refine(meshes[-1], marked)
+    meta.update(marked={k: int(v.sum()) for k, v in masks.items()}, max_generation=int(step.fine.generation.max()))
+    if step.fine.n_vertices > rs.max_vertices:
+        raise SystemExit(f"level {level}: {step.fine.n_vertices} vertices > --max-vertices {rs.max_vertices}")
+
+    def relax():
+        fine, fine_solver, _, eq, _ = relax_refined(coarse, NewtonSolver(coarse, settings.newton), state, step,
+                                                    settings, rng, budget)
+        return fine, fine_solver, eq
+    return marked, relax
+
+
+def run_level(level: int, max_vertices: int, series: Series = Series(), retry: bool = False,
+              budget_s: float | None = None):
+    """Compute one level of a series in this process and store it. ``retry``: a stored level that
+    did not converge, again from its last iterate (``attempts`` in its JSON keeps every attempt's
+    figures and their totals). ``budget_s``: seconds from this process's start after which the
+    relaxation stops at its next Newton iteration and the level is stored with its iterate
+    (``converged: false``, ``stop_reason: "wall budget"``), for a retry to continue."""
+    from shellinfer.solver.budget import WallBudget, WallBudgetReached
+    from shellinfer.solver.deflate import DeflationSettings, _record
+    from shellinfer.solver.material import Material
+    from shellinfer.solver.refine import RefineSettings
     from shellinfer.solver.simulate import versions
 
     t0 = time.perf_counter()
     load0 = os.getloadavg()
-    state0, summary = deflated_state()
-    mat = Material(FVK, NU)
+    budget = None if budget_s is None else WallBudget(t0 + budget_s)
+    state0, summary = deflated_state(series.fvk)
+    mat = Material(series.fvk, NU)
     rng = np.random.default_rng(SEED)
     rs = RefineSettings(max_levels=max(level, 1), max_vertices=max_vertices)
     settings = DeflationSettings(dv_max=DV, seed=SEED, refine=rs)
@@ -246,52 +357,54 @@ def run_level(level: int, max_vertices: int, series: Series = Series(), retry: b
     meta = dict(level=level, series=series.name, start_folds=series.start,
                 start_amplitude=None if series.start is None else series.amplitude,
                 hold_axis=None if state0.hold_axis is None else [float(v) for v in state0.hold_axis],
-                fvk=FVK, poisson=NU, d_over_r=mat.d_over_r, dv_over_v=state0.dv, seed=SEED,
+                fvk=series.fvk, poisson=NU, d_over_r=mat.d_over_r, dv_over_v=state0.dv, seed=SEED,
                 bending="koiter", refine=asdict(rs), newton=asdict(settings.newton), versions=versions(),
-                commit=_commit(), deflation_steps=len(state0.records), deflation_wall_seconds=summary["wall_seconds"])
+                commit=_commit(), deflation_steps=len(state0.records), deflation_wall_seconds=summary["wall_seconds"],
+                budget_seconds=budget_s)
     meshes = mesh_chain(max(level - 1, 0), series)
-    first = stored(level, series) if retry else None
-    if first is not None and first.get("finished") and not first.get("converged"):
-        marked = _load_arrays(level, series).get("marked")
-        t1 = time.perf_counter()
-        model, solver, eq, mesh = _retry_level(mat, level, series, state0, settings, rng)
-        meta.update(first_attempt={k: first.get(k) for k in ("newton_iterations", "residual", "energy_total",
-                                                           "relax_seconds", "commit", "marked", "max_generation")},
-                    marked=first.get("marked"), max_generation=first.get("max_generation"))
-        marked = None if marked is None else np.unpackbits(marked, count=len(meshes[-1].geometry.faces)).astype(bool)
+    previous = stored(level, series) if retry else None
+    pre_linearisations = 0  # Hessian linearisations before Newton's first iteration
+    if previous is not None and previous.get("finished") and not previous.get("converged"):
+        packed = _load_arrays(level, series).get("marked")
+        marked = None if packed is None else np.unpackbits(packed, count=len(meshes[-1].geometry.faces)).astype(bool)
+        meta.update({k: previous.get(k) for k in ("marked", "max_generation") if k in previous})
+        relax = lambda: _retry_level(mat, level, series, state0, settings, rng, budget)[:3]  # noqa: E731
     elif retry:
         raise SystemExit(f"level {level}: no stored unconverged level to retry")
     elif level == 0:
-        t1 = time.perf_counter()
-        model, solver, eq = _relax_level0(mat, meshes[0], state0, series, settings, rng)
         marked = None
+        relax = lambda: _relax_level0(mat, meshes[0], state0, series, settings, rng, budget)  # noqa: E731
     else:
-        x_prev = _coarse_state(level, series, state0)
-        coarse = model_on(mat, meshes[-1].geometry)
-        state = replace(state0, x_last=x_prev, x_prev=None, continuation=None, mesh=meshes[-1])
-        masks = deflation_marks(meshes[-1], x_prev, rs, observe(coarse, x_prev))
-        marked = np.logical_or.reduce(list(masks.values()))
-        step = refine(meshes[-1], marked)
-        meta["marked"] = {k: int(v.sum()) for k, v in masks.items()}
-        if step.fine.n_vertices > max_vertices:
-            raise SystemExit(f"level {level}: {step.fine.n_vertices} vertices > --max-vertices {max_vertices}")
-        t1 = time.perf_counter()
-        model, solver, _, eq, _ = relax_refined(coarse, NewtonSolver(coarse, settings.newton), state, step, settings, rng)
-        meta["max_generation"] = int(step.fine.generation.max())
+        marked, relax = _new_level(level, series, state0, mat, meshes, rs, settings, rng, budget, meta)
+        pre_linearisations = 1  # restore_solver refactorises the predictor at the mapped state
+    t1 = time.perf_counter()
+    try:
+        model, solver, eq = relax()
+        stopped = None
+    except WallBudgetReached as stop:
+        stopped, solver = stop.stopped, stop.solver
+        model = solver.model
+        eq = _stopped_equilibrium(model, settings, stopped, stopped.linearisations - pre_linearisations)
     relax_s = time.perf_counter() - t1
     record = _record(model, state0.k, state0.dv, eq, "", clock())
-    figures = _figures(model, eq, solver, record)
-    meta.update(figures, relax_seconds=relax_s, wall_seconds=time.perf_counter() - t0,
-                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-                load_average_start=load0[0], load_average_end=os.getloadavg()[0])
+    meta.update(_figures(model, eq, solver, record), relax_seconds=relax_s)
+    meta["stop_reason"] = "converged" if eq.converged else "wall budget" if stopped is not None else "newton stopped"
     arrays = dict(x=eq.x)
     if marked is not None:
         arrays["marked"] = np.packbits(marked)
-    if not eq.converged:
+    if stopped is not None:
+        arrays.update(_stopped_arrays(stopped))
+        meta["note"] = "stopped by its wall budget: the iterate is stored for --retry (or --levels) to continue"
+    elif not eq.converged:
         meta["note"] = "not converged: stored for inspection, not a result"
+    meta.update(wall_seconds=time.perf_counter() - t0,
+                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+                load_average_start=load0[0], load_average_end=os.getloadavg()[0])
+    meta.update(_attempts(previous, meta))
     _save(level, arrays, meta, series)
     print(json.dumps({k: meta[k] for k in ("level", "series", "vertices", "energy_total", "folds", "stable",
-                                          "newton_iterations", "relax_seconds", "peak_rss_mb")}))
+                                          "stop_reason", "newton_iterations", "total_newton_iterations",
+                                          "relax_seconds", "total_relax_seconds", "peak_rss_mb")}))
 
 
 def _commit() -> str | None:
@@ -319,7 +432,7 @@ def reobserve(max_level: int, series: Series = Series()):
     if not levels:
         return
     meshes = mesh_chain(max(levels), series)
-    mat = Material(FVK, NU)
+    mat = Material(series.fvk, NU)
     for lv in levels:
         ob = observe(model_on(mat, meshes[lv].geometry), _load_arrays(lv, series)["x"])
         reading = {k: (v if isinstance(v, str) else float(v) if isinstance(v, float) else int(v))
@@ -396,15 +509,17 @@ START_COLUMNS = (("start W", "start_folds", "d"), ("level", "level", "d"), ("ver
                  ("load", "load_average_start", ".1f"), ("resolved", "resolved", ""), ("commit", "commit", ""))
 
 
-def starts_table(max_level: int) -> str:
-    """Markdown table of every start's stored levels (folders start_w*), a row per level: the W
-    read back, the stability, the dimple hold's reaction ("hold", DeltaP_Landau) and the cost;
+def starts_table(max_level: int, fvk: float = FVK) -> str:
+    """Markdown table of every start's stored levels at one fvk (folders start_w*), a row per
+    level: the W read back, the stability, the dimple hold's reaction ("hold", DeltaP_Landau) and
+    the cost (Newton iterations and relax seconds over all attempts: ``attempts`` in the JSON);
     dE/E against the start's level before and "resolved" (refine.Resolution) against the level
-    after; a level whose Newton did not converge has "not converged" for its stability and no dE/E."""
-    folders = sorted(HERE.glob("start_w*"), key=lambda p: int(p.name[len("start_w"):]))
+    after; a level whose Newton did not converge has "not converged" (or "stopped (wall budget)":
+    to be continued) for its stability and no dE/E."""
+    folders = sorted(fvk_root(fvk).glob("start_w*"), key=lambda p: int(p.name[len("start_w"):]))
     rows = ["| " + " | ".join(c[0] for c in START_COLUMNS) + " |", "|" + " --- |" * len(START_COLUMNS)]
     for f in folders:
-        series = Series(f.name, int(f.name[len("start_w"):]))
+        series = Series(f.name, int(f.name[len("start_w"):]), fvk=fvk)
         metas = [stored(lv, series) for lv in range(max_level + 2)]  # one above, for "resolved"
         prev = None
         for lv in range(max_level + 1):
@@ -420,31 +535,46 @@ def starts_table(max_level: int) -> str:
                      resolved=resolved_cell(latest(m), None if nxt is None else latest(nxt)))
             m["energy_change"] = None if prev is None or not m["converged"] else m["energy_total"] / prev - 1
             if not m["converged"]:
-                m["stable"] = "not converged"
+                m["stable"] = "stopped (wall budget)" if m.get("stop_reason") == "wall budget" else "not converged"
+            m.update(newton_iterations=m.get("total_newton_iterations", m["newton_iterations"]),
+                     relax_seconds=m.get("total_relax_seconds", m["relax_seconds"]))
             cells = ["-" if m.get(k) is None else (format(m[k], fmt) if fmt else str(m[k])) for _, k, fmt in START_COLUMNS]
             rows.append("| " + " | ".join(cells) + " |")
             prev = m["energy_total"] if m["converged"] else None
     return "\n".join(rows)
 
 
-def run_levels(levels: int, series: Series, max_vertices: int, timeout: float):
-    """Every level of a series not stored yet, each in its own process; one that does not finish
-    within ``timeout`` is recorded as such and ends the series, as does one whose Newton did not
-    converge (stored for inspection)."""
+def _level_command(level: int, series: Series, max_vertices: int, budget: float, retry: bool) -> list[str]:
+    """The command line of one level's own process (``retry``: continue its stored iterate)."""
+    return ([sys.executable, __file__, "--level", str(level), "--max-vertices", str(max_vertices), "--budget",
+             repr(budget)] + (["--retry", str(level)] if retry else []) + series.args())
+
+
+def run_levels(levels: int, series: Series, max_vertices: int, timeout: float, budget: float):
+    """Every level of a series not stored yet, each in its own process whose relaxation stops
+    after ``budget`` seconds and stores its iterate; a level so stored is continued from it (one
+    attempt per call: run the command again to go on). A level that does not finish within
+    ``timeout`` all the same is recorded as such and ends the series, as does one whose Newton did
+    not converge (stored for inspection; ``--retry``)."""
     series.folder.mkdir(parents=True, exist_ok=True)
     for level in range(levels + 1):
         meta = stored(level, series)
-        if meta is not None:
-            if not (meta.get("finished") and meta.get("converged")):
-                return  # did not fit, or no equilibrium: the series stops there
+        if meta is not None and meta.get("converged"):
             continue
-        cmd = [sys.executable, __file__, "--level", str(level), "--max-vertices", str(max_vertices)] + series.args()
+        again = meta is not None and meta.get("stop_reason") == "wall budget"
+        if meta is not None and not again:
+            return  # did not fit, or no equilibrium: the series stops there
         try:
-            subprocess.run(cmd, check=True, timeout=timeout)
+            subprocess.run(_level_command(level, series, max_vertices, budget, again), check=True, timeout=timeout)
         except subprocess.TimeoutExpired:
-            _paths(level, series)[1].write_text(json.dumps(dict(level=level, finished=False, timeout_s=timeout,
-                                                                load_average=os.getloadavg()[0])) + "\n")
+            if not again:  # a continued level keeps its stored iterate
+                _paths(level, series)[1].write_text(json.dumps(dict(level=level, finished=False, timeout_s=timeout,
+                                                                    load_average=os.getloadavg()[0])) + "\n")
             print(f"level {level} did not finish within {timeout:.0f} s: the series stops there")
+            return
+        if not stored(level, series).get("converged"):
+            print(f"level {level} stored unconverged ({stored(level, series).get('stop_reason')}): the series "
+                  f"stops there")
             return
 
 
@@ -452,6 +582,12 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--levels", type=int, default=3, help="highest level to compute (default 3)")
     ap.add_argument("--level-timeout", type=float, default=1200.0, help="seconds allowed per level (default 1200)")
+    ap.add_argument("--budget", type=float, default=None,
+                    help="seconds after which a level's relaxation stops and stores its iterate for a retry "
+                         f"(default: the level timeout less {BUDGET_MARGIN_S:g})")
+    ap.add_argument("--fvk", type=float, default=FVK, help=f"Foppl-von Karman number (default {FVK:g}; another is "
+                                                           "stored under resolved_w/fvkF/)")
+    ap.add_argument("--deflate", action="store_true", help="only run (or resume) the fvk's deflation to dV/V 0.6")
     ap.add_argument("--max-vertices", type=int, default=200000, help="no level with more vertices (default 200000)")
     ap.add_argument("--series", default=None, help="store the levels in resolved_w/SERIES (default: resolved_w/, "
                                                    "or start_wW with --start)")
@@ -468,25 +604,32 @@ def main():
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     for name in ("shellinfer.solver.newton", "shellinfer.solver.linalg"):
         logging.getLogger(name).setLevel(logging.INFO if args.retry is not None else logging.WARNING)
-    series = series_of(args.series, args.start, args.amplitude)
+    series = series_of(args.series, args.start, args.amplitude, args.fvk)
+    budget = args.level_timeout - BUDGET_MARGIN_S if args.budget is None else args.budget
+    if args.deflate:
+        fvk_root(args.fvk).mkdir(parents=True, exist_ok=True)
+        _, summary = deflated_state(args.fvk)
+        print(f"fvk {args.fvk:g}: deflation to dV/V {DV}: {summary['steps']} equilibria, this process "
+              f"{summary['wall_seconds']:.0f} s")
+        return
     if args.level is not None:
-        run_level(args.level, args.max_vertices, series, retry=args.retry is not None)
+        run_level(args.level, args.max_vertices, series, retry=args.retry is not None, budget_s=args.budget)
         return
     if args.retry is not None:
-        cmd = [sys.executable, __file__, "--level", str(args.retry), "--retry", str(args.retry)] + series.args()
+        cmd = _level_command(args.retry, series, args.max_vertices, budget, retry=True)
         rc = subprocess.run(cmd, timeout=args.level_timeout).returncode
         if rc:
             raise SystemExit(rc)
     if args.starts:
-        print(f"fvk {FVK:g}, nu {NU:g}, dV/V {DV}, W starts of amplitude {args.amplitude:g} (seed {SEED})")
-        print(starts_table(args.levels))
+        print(f"fvk {args.fvk:g}, nu {NU:g}, dV/V {DV}, W starts of amplitude {args.amplitude:g} (seed {SEED})")
+        print(starts_table(args.levels, args.fvk))
         return
     if args.reobserve:
         reobserve(args.levels, series)
     elif not args.table and args.retry is None:
-        run_levels(args.levels, series, args.max_vertices, args.level_timeout)
+        run_levels(args.levels, series, args.max_vertices, args.level_timeout, budget)
     levels = [m for m in (stored(lv, series) for lv in range(args.levels + 1)) if m is not None]
-    print(f"fvk {FVK:g}, nu {NU:g}, dV/V {DV}, from {VERTICES} vertices (seed {SEED}), series "
+    print(f"fvk {args.fvk:g}, nu {NU:g}, dV/V {DV}, from {VERTICES} vertices (seed {SEED}), series "
           f"{series.name or '(first)'}, start {'the deflation' if series.start is None else f'W {series.start}'}")
     print(table(levels))
 

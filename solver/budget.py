@@ -54,11 +54,13 @@ class StoppedIterate:
 
 
 class WallBudgetReached(Exception):
-    """A budgeted solve passed its deadline; ``stopped`` is where (StoppedIterate)."""
+    """A budgeted solve passed its deadline; ``stopped`` is where (StoppedIterate), ``solver`` the
+    BudgetedSolver it ran in (its model and work counters)."""
 
-    def __init__(self, stopped: StoppedIterate):
+    def __init__(self, stopped: StoppedIterate, solver: NewtonSolver):
         super().__init__(f"wall budget reached after {stopped.linearisations} linearisations")
         self.stopped = stopped
+        self.solver = solver
 
 
 class BudgetedSolver(NewtonSolver):
@@ -76,7 +78,8 @@ class BudgetedSolver(NewtonSolver):
 
     def linearise(self, x, cons, hessian=True):
         if self.budget.passed():
-            raise WallBudgetReached(StoppedIterate(np.array(x), float(cons.v_target), cons.hold, self.linearisations))
+            stopped = StoppedIterate(np.array(x), float(cons.v_target), cons.hold, self.linearisations)
+            raise WallBudgetReached(stopped, self)
         self.linearisations += int(hessian)
         return super().linearise(x, cons, hessian)
 
