@@ -8,10 +8,12 @@ level by level and relaxed at the same volume.
     python benchmarks/resolved_w.py --series area  # the same state again, into resolved_w/area/
     python benchmarks/resolved_w.py --start 5      # a W = 5 start, into resolved_w/start_w5/
     python benchmarks/resolved_w.py --starts       # the table of every start's levels
+    python benchmarks/resolved_w.py --start 8 --retry 3   # continue a stopped level 3
+    python benchmarks/resolved_w.py --fvk 14900 --deflate # another fvk's deflation (resolved_w/fvk14900/)
 
-Level 0: the deflation of the 2,562-vertex icosphere at fvk 6.06e4, nu 0.5 (d/R 0.0122) to
-dV/V 0.6 (``simulate`` into benchmarks/resolved_w/deflation/, resumed from its checkpoint when
-interrupted), its last equilibrium re-solved on the labelled copy of the same mesh
+Level 0: the deflation of the 2,562-vertex icosphere at fvk 6.06e4 (d/R 0.0122; or --fvk),
+nu 0.5, to dV/V 0.6 (``simulate`` into benchmarks/resolved_w/deflation/, resumed from its
+checkpoint when interrupted), its last equilibrium re-solved on the labelled copy of the same mesh
 (refine.adaptive_mesh: the same triangles) to read its inertia. Level L >= 1: the faces of level
 L - 1's state marked by RefineSettings(max_levels=L) (refine.deflation_marks: hinges turning more
 than the resolution bound, and the dimple's inverted cap and rim), refined (refine.refine), the
@@ -20,19 +22,25 @@ mesh's own rest volume (deflate.relax_refined, the path a refining deflation tak
 hold re-anchored about the deflation's axis).
 
 Each level runs in its own process (its peak RSS is its own) under a time limit (--level-timeout,
-20 min: the machine's budget for one run); a level that does not finish in it is recorded as such
-and ends the study. A finished level is stored as ``levelL.npz`` (positions, and the faces marked
-on level L - 1's mesh, from which the mesh chain is rebuilt: refine.refine is deterministic) and
-``levelL.json`` (the figures, the npz's sha256, seed, versions, settings); a stored level whose
-npz does not match its checksum is refused, not used.
+20 min: the machine's budget for one run). Its relaxation has a wall budget (--budget, default the
+limit less BUDGET_MARGIN_S; solver/budget.py): when it passes, Newton stops at the start of its
+next iteration and the level is stored with that iterate, the volume and the dimple hold's targets
+(``converged: false``, ``stop_reason: "wall budget"``); the next ``--levels`` run or ``--retry L``
+continues it under the same constraints in a new process, and the level's JSON keeps every
+attempt (``attempts``) and their totals. A level that does not finish within the limit all the
+same is recorded as such and ends the study. A finished level is stored as ``levelL.npz``
+(positions, and the faces marked on level L - 1's mesh, from which the mesh chain is rebuilt:
+refine.refine is deterministic) and ``levelL.json`` (the figures, the npz's sha256, seed,
+versions, settings); a stored level whose npz does not match its checksum is refused, not used.
 
 A series is one start and its levels, stored in one folder: the deflation's state in
 resolved_w/ itself (the first series, marked with the observer of solver 0.8.0) or in a named
 subfolder (``--series NAME``: the same state refined again with the installed observer's marks);
-``--start W`` (folder start_wW): level 0 is a Pogorelov cap of the same volume with its opening
-angle modulated into W lobes (protocol.pogorelov_cap, amplitude --amplitude, about the
-deflation's hold axis) relaxed on the 2,562-vertex mesh with the dimple held there, and each
-level L >= 1 refines that start's own level L - 1 by the same rules.
+``--fvk F`` puts another Foppl-von Karman number's deflation and series under resolved_w/fvkF/
+(the default fvk's stay in resolved_w/); ``--start W`` (folder start_wW): level 0 is a Pogorelov
+cap of the same volume with its opening angle modulated into W lobes (protocol.pogorelov_cap,
+amplitude --amplitude, about the deflation's hold axis) relaxed on the 2,562-vertex mesh with the
+dimple held there, and each level L >= 1 refines that start's own level L - 1 by the same rules.
 
 A stored level's state and W are those of the observer at the time it ran; ``--reobserve`` reads
 every stored level's positions again with the installed observer and stores that reading beside

@@ -4,8 +4,8 @@ docs/resolved_w.md "Resumable levels").
 A relaxation on a refined mesh (deflate.relax_refined) can take longer than one process may run
 (a level of the resolved-W study: 71 Newton iterations of 10-15 s each on 82,430 vertices). Stopped
 from outside, the solve keeps nothing. Here the solve stops itself once a deadline has passed, at
-the start of a Newton iteration (the linearisation at the current iterate: the solve holds
-nothing else that the next attempt needs), and hands back that iterate with the constraints it was solved under (``StoppedIterate``), so that
+the start of a Newton iteration (before the linearisation at the current iterate), and hands
+back that iterate with the constraints it was solved under (``StoppedIterate``), so that
 ``continue_from`` can go on from it later, in another process, under the same constraints.
 
 A continued solve starts from a fresh continuation (no carried shift or eigenvector guess), as
