@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import combinations
 
 import numpy as np
 
@@ -123,6 +124,87 @@ def fit_circle(x, y, *, corr_len: float = 1.0, n_iter: int = 6) -> CircleFit | N
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
     return CircleFit(float(cx), float(cy), float(r), float(sd[0]), float(sd[1]), float(sd[2]),
                      float(np.sqrt(s2)), keep)
+
+
+def _in_annulus(c, phi, x0, y0, r_lo, r_hi):
+    """Whether circle c crosses every ray from (x0, y0) at angle phi (y up) between r_lo and r_hi."""
+    ux, uy = np.cos(phi), -np.sin(phi)
+    bx, by = x0 - c.x, y0 - c.y
+    b = bx * ux + by * uy
+    disc = b * b - (bx * bx + by * by - c.r * c.r)
+    if np.any(disc < 0):
+        return False
+    t = -b + np.sqrt(disc)  # the ray's exit from the circle (the centre (x0, y0) lies inside it)
+    return bool(np.all((t >= r_lo) & (t <= r_hi)))
+
+
+SILHOUETTE_SECTORS = 12  # azimuth sectors whose triples seed fit_silhouette's candidate circles
+
+
+def _best_sector_circle(x, y, phi, tol):
+    """Of the algebraic (Kasa) circles through the points of each triple of azimuth sectors, the one with
+    the most points within ``tol`` of it (the larger on ties); None if no triple has 6 points. The normal
+    equations of a union are the sums of its sectors' (all triples solved in one batch)."""
+    sector = np.minimum((np.mod(phi, 2 * np.pi) / (2 * np.pi) * SILHOUETTE_SECTORS).astype(int),
+                        SILHOUETTE_SECTORS - 1)
+    x0, y0 = float(np.mean(x)), float(np.mean(y))  # centred: the normal equations stay well conditioned
+    x, y = x - x0, y - y0
+    A = np.column_stack([x, y, np.ones_like(x)])
+    b = -(x * x + y * y)
+    M = np.zeros((SILHOUETTE_SECTORS, 3, 3))
+    v = np.zeros((SILHOUETTE_SECTORS, 3))
+    np.add.at(M, sector, A[:, :, None] * A[:, None, :])
+    np.add.at(v, sector, A * b[:, None])
+    n = np.bincount(sector, minlength=SILHOUETTE_SECTORS)
+    tri = np.array([t for t in combinations(range(SILHOUETTE_SECTORS), 3) if n[list(t)].sum() >= 6])
+    if len(tri) == 0:
+        return None
+    Mt, vt = M[tri].sum(axis=1), v[tri].sum(axis=1)
+    ok = np.abs(np.linalg.det(Mt)) > 1e-12 * np.abs(Mt).max(axis=(1, 2)) ** 3
+    if not ok.any():
+        return None
+    D, E, F = np.linalg.solve(Mt[ok], vt[ok][:, :, None])[:, :, 0].T
+    cx, cy = -D / 2, -E / 2
+    r = np.sqrt(np.maximum(cx * cx + cy * cy - F, 1e-12))
+    hits = (np.abs(np.hypot(x[None, :] - cx[:, None], y[None, :] - cy[:, None]) - r[:, None]) <= tol).sum(axis=1)
+    i = np.lexsort((r, hits))[-1]
+    return float(cx[i]) + x0, float(cy[i]) + y0, float(r[i])
+
+
+def fit_silhouette(x, y, phi, *, corr_len: float = 1.0, searched=None) -> CircleFit | None:
+    """fit_circle of a convex body's outermost edge, dropping an arc of points that lies on an inner edge.
+
+    Where one side of a capsule is unlit (reflected light, dark background) its limb has the background's
+    intensity and the outermost edge on those rays is the dimple's, 15-25 % of R inside: fit_circle's
+    compromise circle is then small and off-centre and its residual a step (harmonics 2-4 of several % of
+    R, read as a k-fold outline). Circles through the points of every triple of azimuth sectors (``phi``,
+    the rays' angles) are scored by the points within 3 noise sigmas of them (noise from neighbouring rays'
+    radius differences); about the best one, points more than OUTLINE_MODULATION_BOUND x R inside (deeper
+    than any shape of the silhouette) are not on it. fit_circle of the rest replaces the plain fit when no
+    point lies that far outside the best circle (a convex silhouette has nothing beyond it) and, given
+    ``searched`` = (x0, y0, r_lo, r_hi), the annulus the rays were searched in, the new circle lies in it
+    at every ray angle (a circle the rays did not search is not measured by them).
+    """
+    x, y, phi = (np.asarray(a, float) for a in (x, y, phi))
+    first = fit_circle(x, y, corr_len=corr_len)
+    if first is None or len(x) < 4 * SILHOUETTE_SECTORS:
+        return first
+    d = np.hypot(x - first.x, y - first.y)[np.argsort(phi)]
+    # 3 sigmas of the edge points' noise (neighbouring rays' radius differences), at least half a pixel.
+    tol = max(3.0 * 1.4826 * np.median(np.abs(np.diff(d))) / np.sqrt(2.0), 0.5)
+    best = _best_sector_circle(x, y, phi, tol)
+    if best is None:
+        return first
+    res = np.hypot(x - best[0], y - best[1]) - best[2]
+    inner = res < -OUTLINE_MODULATION_BOUND * best[2]
+    if not inner.any() or np.any(res > OUTLINE_MODULATION_BOUND * best[2]) or (~inner).sum() < 8:
+        return first
+    rest = fit_circle(x[~inner], y[~inner], corr_len=corr_len)
+    if rest is None or (searched is not None and not _in_annulus(rest, phi, *searched)):
+        return first
+    keep = np.zeros(len(x), bool)
+    keep[np.nonzero(~inner)[0][rest.inliers]] = True
+    return CircleFit(rest.x, rest.y, rest.r, rest.x_sd, rest.y_sd, rest.r_sd, rest.rms, keep)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .fitting import CircleFit, fit_circle, outline_modulation
+from .fitting import CircleFit, fit_circle, fit_silhouette, outline_modulation
 from .sampling import sample_blurred
 
 log = logging.getLogger(__name__)
@@ -194,7 +194,7 @@ def refine_outermost(img: np.ndarray, cand, others=(), *, n_rays: int | None = N
     is_max = np.zeros_like(strong)
     is_max[:, 1:-1] = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] >= g[:, 2:])
     cand_mask = strong & is_max
-    ex, ey = [], []
+    ex, ey, ephi = [], [], []
     for i in range(n_rays):
         idx = np.nonzero(cand_mask[i])[0]
         if len(idx) == 0 or peak[i, 0] <= 0:
@@ -209,12 +209,13 @@ def refine_outermost(img: np.ndarray, cand, others=(), *, n_rays: int | None = N
         r = radii[j] + np.clip(off, -1, 1) * step
         ex.append(cand.x + r * np.cos(phi[i]))
         ey.append(cand.y - r * np.sin(phi[i]))
+        ephi.append(phi[i])
     if len(ex) < 12:
         return None
     # Rays closer than ~2 px of arc (the blur) share their noise.
     corr = max(1.0, 2.0 / (2 * np.pi * r0 / n_rays))
     ex, ey = np.array(ex), np.array(ey)
-    fit = fit_circle(ex, ey, corr_len=corr)
+    fit = fit_silhouette(ex, ey, ephi, corr_len=corr, searched=(cand.x, cand.y, radii[0], radii[-1]))
     if fit is None:
         return None
     # A sphere's silhouette is a circle whatever its depression, as long as the rim stays inside it; a

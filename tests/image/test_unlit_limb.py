@@ -1,0 +1,75 @@
+"""Two development-corpus failures of session 19 (issue 21; docs/image_validation.md, session 19):
+
+1. The unlit limb (reflected light on a dark background): where one side of a capsule is unlit its limb has
+   the background's intensity, and the outermost edge on those rays is the dimple's, 15-25 % of R inside.
+   The plain circle fit then compromised between the two edges (dev_0036 capsule 0: R 90 px for 97, centre
+   10 px off) and its step-shaped residual read as a 3-fold outline, which gave W = 3 for a hexagonal rim.
+   fitting.fit_silhouette drops that inner arc.
+2. Small capsules' rims (bright field, R 79 px, dev_0021 capsule 1): a map with few radial bins has a null
+   path of ~1 sigma and a clear rim of ~4; the rim search's absolute margin over the null (+2 sigma) called
+   the capsule spherical. The coherence test is now relative to the null only (rim._coherent).
+
+The crops are the corpus images (benchmarks/image_corpus, development part) around the capsule, stored
+with the truth centre, radius (crop pixels) and W.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shellinfer.image.fitting import fit_circle, fit_silhouette
+from shellinfer.image.measure import measure_array
+
+DATA = Path(__file__).resolve().parent / "data"
+
+
+def _arc_points(r_of_phi, n=600, cx=300.0, cy=200.0, noise=0.5, seed=1):
+    rng = np.random.default_rng(seed)
+    phi = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    r = r_of_phi(phi) + rng.normal(0, noise, n)
+    return cx + r * np.cos(phi), cy - r * np.sin(phi), phi
+
+
+def test_inner_arc_is_dropped_from_the_silhouette():
+    # Half the rays see the limb (R 100), the other half an inner edge at 0.8 R about the same centre.
+    x, y, phi = _arc_points(lambda p: np.where(p < np.pi, 80.0, 100.0))
+    plain = fit_circle(x, y)
+    assert abs(plain.r - 100.0) > 5.0 or np.hypot(plain.x - 300, plain.y - 200) > 5.0  # the failure
+    fit = fit_silhouette(x, y, phi)
+    assert abs(fit.r - 100.0) < 0.5 and np.hypot(fit.x - 300.0, fit.y - 200.0) < 0.5, fit
+    assert not fit.inliers[phi < np.pi].any()
+
+
+def test_polygonal_outline_is_left_to_the_plain_fit():
+    # A 6-fold silhouette of 3 % of R (deep polygonal states, docs/image.md) has no inner arc.
+    x, y, phi = _arc_points(lambda p: 100.0 * (1 + 0.03 * np.cos(6 * p)))
+    plain, fit = fit_circle(x, y), fit_silhouette(x, y, phi)
+    assert (fit.x, fit.y, fit.r) == (plain.x, plain.y, plain.r)
+
+
+def test_silhouette_outside_the_searched_annulus_is_refused():
+    x, y, phi = _arc_points(lambda p: np.where(p < np.pi, 80.0, 100.0))
+    plain = fit_circle(x, y)
+    fit = fit_silhouette(x, y, phi, searched=(300.0, 200.0, 60.0, 95.0))  # rays did not reach R 100
+    assert (fit.x, fit.y, fit.r) == (plain.x, plain.y, plain.r)
+
+
+def _nearest(name):
+    z = np.load(DATA / f"crop_{name}.npz")
+    cx, cy, R = z["centre_radius"]
+    ms = measure_array(z["image"], file=name, rng=np.random.default_rng(0))
+    m = min(ms, key=lambda m: np.hypot(m.capsule_x_px - cx, m.capsule_y_px - cy))
+    return m, (cx, cy, R), int(z["W"])
+
+
+def test_unlit_limb_capsule_keeps_its_radius_and_rim_count():
+    m, (cx, cy, R), w = _nearest("dev_0036_0")
+    assert abs(m.capsule_radius_px - R) <= 0.03 * R, m.capsule_radius_px
+    assert m.state == "polygonal" and abs(m.folds - w) <= 1, (m.state, m.folds, m.error)
+
+
+@pytest.mark.parametrize("name", ["dev_0021_1"])
+def test_small_capsule_rim_is_found(name):
+    m, _, w = _nearest(name)
+    assert m.state == "polygonal" and abs(m.folds - w) <= 1, (m.state, m.folds, m.error)
