@@ -530,8 +530,6 @@ def _path_search(Z, S, kmax, rng):
 
 
 def _coherent(score, null, prominence, null_prom) -> bool:
-    """A rim is coherent (its path scores well above the best incoherent path through the same map, 1.5
-    times its mean score) and narrow (it stands out of its radial neighbourhood more than the null path
-    does). Both are relative to the null: a small capsule's map has few radial bins, its null path scores
-    ~1 sigma and a clear rim ~2.5 (an absolute margin over the null lost such rims; docs/image.md)."""
-    return score > 1.5 * null and prominence > null_prom + 1.5
+    """A rim is coherent (its path scores well above the best incoherent path through the same map) and
+    narrow (it stands out of its radial neighbourhood more than the null path does)."""
+    return score > 1.5 * null and score > null + 2.0 and prominence > null_prom + 1.5

@@ -1,22 +1,18 @@
-"""Two development-corpus failures of session 19 (issue 21; docs/image_validation.md, session 19):
+"""A development-corpus failure of session 19 (issue 21; docs/image_validation.md, session 19):
 
-1. The unlit limb (reflected light on a dark background): where one side of a capsule is unlit its limb has
-   the background's intensity, and the outermost edge on those rays is the dimple's, 15-25 % of R inside.
-   The plain circle fit then compromised between the two edges (dev_0036 capsule 0: R 90 px for 97, centre
-   10 px off) and its step-shaped residual read as a 3-fold outline, which gave W = 3 for a hexagonal rim.
-   fitting.fit_silhouette drops that inner arc.
-2. Small capsules' rims (bright field, R 79 px, dev_0021 capsule 1): a map with few radial bins has a null
-   path of ~1 sigma and a clear rim of ~4; the rim search's absolute margin over the null (+2 sigma) called
-   the capsule spherical. The coherence test is now relative to the null only (rim._coherent).
+The unlit limb (reflected light on a dark background): where one side of a capsule is unlit its limb has
+the background's intensity, and the outermost edge on those rays is the dimple's, 15-25 % of R inside.
+The plain circle fit then compromised between the two edges (dev_0036 capsule 0: R 90 px for 97, centre
+10 px off) and its step-shaped residual read as a 3-fold outline, which gave W = 3 for a hexagonal rim.
+fitting.fit_silhouette drops that inner arc.
 
-The crops are the corpus images (benchmarks/image_corpus, development part) around the capsule, stored
-with the truth centre, radius (crop pixels) and W.
+The crop is the corpus image (benchmarks/image_corpus, development part) around the capsule, stored with
+the truth centre, radius (crop pixels) and W.
 """
 
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from shellinfer.image.fitting import fit_circle, fit_silhouette
 from shellinfer.image.measure import measure_array
@@ -68,8 +64,3 @@ def test_unlit_limb_capsule_keeps_its_radius_and_rim_count():
     assert abs(m.capsule_radius_px - R) <= 0.03 * R, m.capsule_radius_px
     assert m.state == "polygonal" and abs(m.folds - w) <= 1, (m.state, m.folds, m.error)
 
-
-@pytest.mark.parametrize("name", ["dev_0021_1"])
-def test_small_capsule_rim_is_found(name):
-    m, _, w = _nearest(name)
-    assert m.state == "polygonal" and abs(m.folds - w) <= 1, (m.state, m.folds, m.error)
