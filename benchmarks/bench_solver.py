@@ -4,6 +4,7 @@
                                       [--bending koiter|cotangent|cotangent-perp] [--seed 0]
                                       [--old-python PATH] [--rounds 1] [--only new|old]
                                       [--out DIR] [--resume] [--krylov] [--keep DIR]
+                                      [--set NAME=VALUE ...]
 
 Each deflation runs in its own process (its peak memory is its own): with ``--old-python`` (the
 interpreter of another install of shellinfer, e.g. a virtual environment whose package points at a
@@ -49,6 +50,8 @@ def child(args):
         from shellinfer.solver.newton import NewtonSettings
 
         newton_settings = NewtonSettings(krylov=True)
+    if args.set:
+        _override_deflation_settings(args.set)
     t0 = time.perf_counter()
     res = simulate(args.fvk, args.poisson, vertices=args.vertices, dv_max=args.dv_max, seed=args.seed,
                    out_dir=out, bending=args.bending, resume=resume, final_mesh=False, mesh_dv=(),
@@ -60,7 +63,7 @@ def child(args):
     kry = _checkpoint_counters(out)
     top = per.sort_values(ascending=False).index[:3]
     print(json.dumps(dict(
-        code=str(Path(newton.__file__).parent), vertices=s["vertices"], equilibria=s["steps"],
+        code=str(Path(newton.__file__).parent), settings_set=args.set, vertices=s["vertices"], equilibria=s["steps"],
         dv_reached=s["dv_reached"], stop_reason=s["stop_reason"], resumed=resume,
         wall_s=wall, run_wall_s=s["wall_seconds"], newton_iterations=c["newton_iterations"],
         factorizations=c["factorizations"], analyses=c.get("analyses"), gradient_checks=c.get("gradient_checks"),
@@ -72,6 +75,34 @@ def child(args):
         buckle1_theory=s["theory"]["buckle1_dv_over_v"], buckle2_dv_over_v=s["buckle2_dv_over_v"],
         folds_deflated=s["folds_deflated"], trajectory=str(out / "trajectory.csv"),
         slowest=[f"dV/V {tr.dv_over_v[i]:.4f}: {per[i]:.1f} s, {int(tr.newton_iterations[i])} its" for i in top])))
+
+
+def _override_deflation_settings(pairs):
+    """The child's DeflationSettings with ``--set NAME=VALUE`` fields (numbers, true/false, or
+    comma-separated tuples; ``newton.NAME`` for NewtonSettings fields) in place of their defaults:
+    simulate() builds its settings through this."""
+    import dataclasses
+    import importlib
+
+    simulate_module = importlib.import_module("shellinfer.solver.simulate")  # the package exports simulate()
+
+    def value(text):
+        if "," in text:
+            return tuple(value(t) for t in text.split(",") if t)
+        if text.lower() in ("true", "false"):
+            return text.lower() == "true"
+        return int(text) if text.lstrip("-").isdigit() else float(text)
+
+    overrides = {name: value(text) for name, text in (p.split("=", 1) for p in pairs)}
+    newton = {name[len("newton."):]: v for name, v in overrides.items() if name.startswith("newton.")}
+    deflation = {name: v for name, v in overrides.items() if not name.startswith("newton.")}
+    base = simulate_module.DeflationSettings
+
+    def settings(**kw):
+        s = base(**kw)
+        return dataclasses.replace(s, newton=dataclasses.replace(s.newton, **newton), **deflation)
+
+    simulate_module.DeflationSettings = settings
 
 
 def _checkpoint_counters(out: Path) -> dict:
@@ -86,14 +117,15 @@ def _checkpoint_counters(out: Path) -> dict:
         return {}
 
 
-def run_one(python, args, out, krylov=False):
+def run_one(python, args, out, krylov=False, overrides=()):
     """One child run with the given interpreter, writing to ``out`` (cwd outside the repository:
     its root would shadow the installed package); returns its JSON record. ``krylov``: the new
-    solver with its Krylov steps on (NewtonSettings.krylov; an old install has no such setting)."""
+    solver with its Krylov steps on (NewtonSettings.krylov; an old install has no such setting);
+    ``overrides``: DeflationSettings fields as NAME=VALUE (the new solver's ``--set``)."""
     cmd = [python, os.path.abspath(__file__), "--child", "--vertices", str(args.vertices), "--fvk", str(args.fvk),
            "--poisson", str(args.poisson), "--dv-max", str(args.dv_max), "--seed", str(args.seed),
            "--bending", args.bending, "--out", str(out)] + (["--resume"] if args.resume else []) + (
-           ["--krylov"] if krylov else [])
+           ["--krylov"] if krylov else []) + (["--set", *overrides] if overrides else [])
     proc = subprocess.run(cmd, cwd=tempfile.gettempdir(), capture_output=True, text=True)
     if proc.returncode != 0:
         sys.exit(f"bench_solver: the run with {python} failed:\n{proc.stderr[-3000:]}")
@@ -157,6 +189,9 @@ def main():
     ap.add_argument("--resume", action="store_true", help="--only with --out: continue from its checkpoint")
     ap.add_argument("--krylov", action="store_true",
                     help="the new solver with NewtonSettings(krylov=True) (Krylov steps on an earlier factorisation)")
+    ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
+                    help="the new solver with these DeflationSettings fields, or NewtonSettings fields as newton.NAME "
+                         "(e.g. newton.predictor_fractions=1,0.5)")
     ap.add_argument("--keep", help="copy each run's trajectory.csv and summary.json here (LABEL_ROUND_*)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -174,7 +209,8 @@ def main():
             out = args.out if args.only and args.out else tempfile.mkdtemp(prefix="bench_solver_")
             if out != args.out:
                 scratch.append(out)
-            r = run_one(pythons[label], args, out, krylov=args.krylov and label == "new")
+            r = run_one(pythons[label], args, out, krylov=args.krylov and label == "new",
+                        overrides=args.set if label == "new" else ())
             r.update(label=label, round=k + 1, load_after=os.getloadavg()[0])
             print(f"  {label} round {k + 1}: {r['wall_s']:.1f} s, load {r['load_after']:.1f}; {json.dumps(r)}", flush=True)
             runs.append(r)

@@ -205,6 +205,9 @@ def _predict(solver: NewtonSolver, state: DeflationState, cont: Continuation, dv
     the same state; else the last one."""
     x_last = state.x_last
     x_pred = tangent_predictor(solver, cont, x_last, v_t) if settings.tangent_predictor else None
+    fractions = settings.newton.predictor_fractions
+    if x_pred is not None and tuple(fractions) != (1.0,):
+        return _lowest_along(solver, x_last, x_pred - x_last, v_t, cont, fractions)
     if x_pred is None:
         if state.x_prev is not None and state.records[-1].state == state.records[-2].state:
             ratio = (dv_new - state.dvs[-1]) / (state.dvs[-1] - state.dvs[-2])
@@ -212,6 +215,15 @@ def _predict(solver: NewtonSolver, state: DeflationState, cont: Continuation, dv
         else:
             x_pred = x_last
     return solver.project(x_pred, v_t, cont.hold)
+
+
+def _lowest_along(solver: NewtonSolver, x: np.ndarray, d: np.ndarray, v_t: float, cont: Continuation,
+                  fractions: tuple) -> np.ndarray:
+    """Of x + f d (f in ``fractions``), each projected onto the constraints at v_t, the one of
+    lowest energy. Where the branch has soft modes the linear tangent d overshoots them
+    (NewtonSettings.predictor_fractions)."""
+    starts = [solver.project(x + f * d, v_t, cont.hold) for f in fractions]
+    return min(starts, key=solver.model.energy)
 
 
 def _solve(model: ShellModel, solver: NewtonSolver, state: DeflationState, dv_new: float,

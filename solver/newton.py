@@ -143,6 +143,11 @@ class NewtonSettings:
     krylov_rtol: float = 1e-2
     krylov_max_iter: int = 10
     krylov_max_reuse: int = 4
+    # The deflation's start (deflate._predict): the tangent predictor's step taken at these
+    # fractions, each projected onto the constraints; the one of lowest energy starts the solve.
+    # (1.0,): the tangent as it is. Where the branch has soft modes the linear tangent overshoots
+    # them (docs/solver.md "The deep W 4 branch").
+    predictor_fractions: tuple = (1.0,)
 
 
 @dataclass(frozen=True)
