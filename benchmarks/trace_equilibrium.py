@@ -1,7 +1,7 @@
 """Trace the Newton iterations of one equilibrium, continued from a deflation checkpoint.
 
     python benchmarks/trace_equilibrium.py DIR/checkpoint.npz [--step S] [--start tangent|secant|last]
-                                           [--debug] [--set NAME=VALUE ...]
+                                           [--debug] [--model] [--set NAME=VALUE ...]
 
 A diagnostic, not a test: it rebuilds the run's model and solver state from the checkpoint
 (solver/checkpoint.py), predicts the next equilibrium as the deflation would (tangent predictor by
@@ -11,6 +11,10 @@ angle from the dimple axis against the rim's, whether it is one of the icosphere
 vertices) and the share of the squared residual on the 20 worst vertices, and per damped step the
 longest proposed move (edges) and the fraction of it taken by the line search. ``--set`` overrides
 NewtonSettings fields (e.g. ``krylov=true``), ``--debug`` adds Newton's own log (inertia, shifts).
+``--model`` adds per damped step the quadratic model's predicted energy change (r.d + d.A.d / 2 on
+the free DOFs, A the Lagrangian's Hessian) against the energy change at imposed volume, for the full
+step and the fraction taken, how many vertices move more than 0.05 edge, and the share of the step
+(squared norm) that is a rigid motion (least-squares translation + infinitesimal rotation).
 Gives the measurements quoted in docs/solver.md ("Slow post-buckling equilibria at high fvk",
 "Deep equilibria").
 """
@@ -23,6 +27,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
+import scipy.sparse as sp
 
 from shellinfer.solver.checkpoint import load_checkpoint
 from shellinfer.solver.deflate import observe
@@ -34,13 +39,42 @@ from shellinfer.solver.state import restore_solver
 
 
 class TracingSolver(NewtonSolver):
-    """NewtonSolver that records each stationarity evaluation and each damped step."""
+    """NewtonSolver that records each stationarity evaluation and each damped step (with
+    ``model_check``, the Newton model's quality for that step: ``_model_quality``)."""
 
-    def __init__(self, model, settings, polar):
+    def __init__(self, model, settings, polar, model_check=False):
         super().__init__(model, settings)
         self.polar = polar
         self.trace = []
         self._areas = model.geometry.vertex_areas()
+        self.model_check = model_check
+        self._lin = None
+
+    def linearise(self, x, cons, hessian=True):
+        lin = super().linearise(x, cons, hessian)
+        if hessian:
+            self._lin = lin
+        return lin
+
+    def _model_quality(self, x, d, x_new, cons) -> dict:
+        """Predicted (quadratic model on the free DOFs) and actual (energy at imposed volume)
+        changes for the full step d and for the step taken, the vertices moving > 0.05 edge and
+        the step's rigid share."""
+        lin, m = self._lin, self.model
+        A = sp.csc_matrix((lin.a_data, m.hess_indices, m.hess_indptr), shape=(m.n_dof, m.n_dof))
+        dv = self._free(d.ravel())
+        slope, curv = float(lin.r @ dv), float(dv @ (A @ dv))
+        e0 = self._energy_at_volume(x, cons)[0]
+        n = np.linalg.norm(d, axis=1)
+        f = float(np.linalg.norm(x_new - x, axis=1).max() / n.max()) if n.max() > 0 else 0.0
+        rigid = np.zeros((x.size, 6))
+        for j, e in enumerate(np.eye(3)):
+            rigid[j::3, j] = 1.0
+            rigid[:, 3 + j] = np.cross(e, x).ravel()
+        fit = rigid @ np.linalg.lstsq(rigid, d.ravel(), rcond=None)[0]
+        return dict(pred_full=slope + 0.5 * curv, act_full=self._energy_at_volume(x + d, cons)[0] - e0,
+                    pred_taken=f * slope + 0.5 * f * f * curv, act_taken=self._energy_at_volume(x_new, cons)[0] - e0,
+                    moving=int((n > 0.05 * self.h).sum()), rigid_share=float(fit @ fit / (d.ravel() @ d.ravel())))
 
     def _stationarity(self, x, gE, V, gV1, cons):
         out = super()._stationarity(x, gE, V, gV1, cons)
@@ -54,8 +88,10 @@ class TracingSolver(NewtonSolver):
         x_new, trust_new, ok = super()._damped_step(x, d, cons, trust)
         proposed = float(np.linalg.norm(d, axis=1).max())
         taken = float(np.linalg.norm(x_new - x, axis=1).max())
-        self.trace.append(dict(kind="step", proposed_edges=proposed / self.h,
-                               fraction=taken / proposed if proposed else 0.0, ok=ok))
+        row = dict(kind="step", proposed_edges=proposed / self.h, fraction=taken / proposed if proposed else 0.0, ok=ok)
+        if self.model_check and self._lin is not None:
+            row.update(self._model_quality(x, d, x_new, cons))
+        self.trace.append(row)
         return x_new, trust_new, ok
 
 
@@ -72,6 +108,8 @@ def main(argv=None):
     ap.add_argument("--step", type=float, help="volume step (default: the checkpoint's next step)")
     ap.add_argument("--start", choices=("tangent", "secant", "last"), default="tangent")
     ap.add_argument("--debug", action="store_true", help="also Newton's own debug log (saddles, shifts, extended steps)")
+    ap.add_argument("--model", action="store_true",
+                    help="per damped step: the quadratic model's predicted energy change against the actual one")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
                     help="NewtonSettings fields to override (numbers or true/false), e.g. creep_iterations=1000")
     args = ap.parse_args(argv)
@@ -86,7 +124,7 @@ def main(argv=None):
     polar = np.arccos(np.clip(model.geometry.x0 @ axis, -1.0, 1.0))
     newton = NewtonSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in fp["settings"]["newton"].items()})
     newton = replace(newton, **{k: _value(v) for k, v in (a.split("=", 1) for a in args.set)})
-    solver = TracingSolver(model, newton, polar)
+    solver = TracingSolver(model, newton, polar, model_check=args.model)
     v0 = model.volume0
     v_last = v0 * (1.0 - c.dvs[-1])
     cont = restore_solver(solver, np.random.default_rng(0), c.state, v_last).continuation
@@ -116,6 +154,10 @@ def main(argv=None):
                   f"polar {row['polar']:.3f} top-20 share {row['share20']:.2f}")
         else:
             print(f"    damped step: proposed {row['proposed_edges']:.3f} edges, taken {row['fraction']:.3f}, ok {row['ok']}")
+            if "pred_full" in row:
+                print(f"      model: full step predicted {row['pred_full']:.3e} actual {row['act_full']:.3e}; taken "
+                      f"predicted {row['pred_taken']:.3e} actual {row['act_taken']:.3e}; {row['moving']} vertices "
+                      f"> 0.05 edge, rigid share {row['rigid_share']:.2f}")
     print(f"converged {eq.converged}, stable {eq.stable}, {eq.iterations} iterations, "
           f"{solver.counters.factorizations - before['factorizations']} factorisations, DeltaP/DeltaP_L {-eq.lam / model.material.landau_pressure:.6f}, "
           f"E {model.energy(eq.x):.8f}, {wall:.1f} s")
