@@ -10,12 +10,17 @@ bit-identical; another CPU's MKL may round otherwise); this is the default. With
 (``krylov=True``, krylov.py) the steps, hence the iteration counts, differ, and the trajectory must be the same physics:
 the same equilibria, states, W, stability and escapes, pressures within the Newton tolerance
 (``gtol`` x DeltaP_Landau; measured 4.8e-9) and energies within ``gtol`` relative (measured 3.4e-10
-where the energy is not zero)."""
+where the energy is not zero). The same is required with the predictor started at the lower-energy of
+the full and half tangent step (``predictor_fractions=(1.0, 0.5)``); on this short case the full
+step is always the lower (measured: the same iteration counts, pressures within 4e-15), so that
+run checks only that the choice leaves a well-predicted path alone (test_deflate_predictor checks
+the choice itself)."""
 
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from shellinfer.solver.deflate import DeflationSettings, deflate
 from shellinfer.solver.material import Material
@@ -25,10 +30,10 @@ from shellinfer.solver.newton import NewtonSettings
 REFERENCE = Path(__file__).parents[1] / "data" / "deflation_reference_fvk800_nu0.3_642.csv"
 
 
-def _trajectory(krylov: bool):
+def _trajectory(**newton):
     ref = pd.read_csv(REFERENCE)
     model = build_model(Material(800.0, 0.3), 642)
-    records, stop, _ = deflate(model, DeflationSettings(dv_max=0.16, seed=3, newton=NewtonSettings(krylov=krylov)))
+    records, stop, _ = deflate(model, DeflationSettings(dv_max=0.16, seed=3, newton=NewtonSettings(**newton)))
     assert stop == "reached dv_max" and len(records) == len(ref)
     got = pd.DataFrame([vars(r) for r in records])
     assert "axisymmetric" in set(ref.state)  # the case buckles (the hold is then on)
@@ -44,8 +49,9 @@ def test_the_direct_trajectory_is_the_stored_one():
     np.testing.assert_allclose(got.energy_total, ref.energy_total, rtol=1e-9, atol=1e-20)
 
 
-def test_the_krylov_trajectory_is_the_same_physics():
-    got, ref = _trajectory(krylov=True)
+@pytest.mark.parametrize("newton", [dict(krylov=True), dict(predictor_fractions=(1.0, 0.5))], ids=["krylov", "predictor"])
+def test_another_path_is_the_same_physics(newton):
+    got, ref = _trajectory(**newton)
     gtol = NewtonSettings().gtol
     for col in ("step", "state", "folds", "stable", "escapes"):
         assert list(got[col]) == list(ref[col]), col
