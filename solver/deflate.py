@@ -6,7 +6,8 @@ around the predicted first buckling, after any abrupt change (state, pressure dr
 wherever Newton needed many iterations (> 80; the step grows again after <= 30: long steps cost
 fewer iterations per unit of volume, docs/solver.md "Step control at high fvk"); a failed
 equilibrium is retried from the last one with half the step. A first-order predictor along the
-branch (its tangent, from the last equilibrium's factorisation; a secant where unavailable) starts each solve. Symmetry is
+branch (its tangent, from the last equilibrium's factorisation; a secant where unavailable) starts each solve
+(optionally the tangent step at the fraction of lowest energy: NewtonSettings.predictor_fractions). Symmetry is
 broken by a seeded radial perturbation of the initial positions (uniform in
 [-perturbation, perturbation] x edge length per vertex) and by the saddle escapes of
 newton.py (eigenvector sign chosen by the lower energy).
