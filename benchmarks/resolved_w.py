@@ -305,13 +305,19 @@ ATTEMPT_FIELDS = ("stop_reason", "converged", "newton_iterations", "factorizatio
                   "load_average_end", "commit")
 
 
+def _attempt_total(meta: dict, key: str):
+    """``key`` summed over a stored level's attempts (levels stored before the total was kept)."""
+    return sum(a.get(key) or 0 for a in meta["attempts"]) if meta.get("attempts") else meta.get(key)
+
+
 def _attempts(previous: dict | None, meta: dict) -> dict:
     """``attempts`` (the earlier ones of a stored level, then this one) and their totals."""
     earlier = [] if previous is None else previous.get("attempts") or [{k: previous.get(k) for k in ATTEMPT_FIELDS}]
     attempts = earlier + [{k: meta.get(k) for k in ATTEMPT_FIELDS}]
     total = lambda k: sum(a.get(k) or 0 for a in attempts)  # noqa: E731
     return dict(attempts=attempts, total_newton_iterations=total("newton_iterations"),
-                total_relax_seconds=total("relax_seconds"), total_wall_seconds=total("wall_seconds"))
+                total_factorizations=total("factorizations"), total_relax_seconds=total("relax_seconds"),
+                total_wall_seconds=total("wall_seconds"))
 
 
 def _new_level(level, series, state0, mat, meshes, rs, settings, rng, budget, meta):
@@ -545,6 +551,7 @@ def starts_table(max_level: int, fvk: float = FVK) -> str:
             if not m["converged"]:
                 m["stable"] = "stopped (wall budget)" if m.get("stop_reason") == "wall budget" else "not converged"
             m.update(newton_iterations=m.get("total_newton_iterations", m["newton_iterations"]),
+                     factorizations=m.get("total_factorizations", _attempt_total(m, "factorizations")),
                      relax_seconds=m.get("total_relax_seconds", m["relax_seconds"]))
             cells = ["-" if m.get(k) is None else (format(m[k], fmt) if fmt else str(m[k])) for _, k, fmt in START_COLUMNS]
             rows.append("| " + " | ".join(cells) + " |")
