@@ -10,6 +10,8 @@ level by level and relaxed at the same volume.
     python benchmarks/resolved_w.py --starts       # the table of every start's levels
     python benchmarks/resolved_w.py --start 8 --retry 3   # continue a stopped level 3
     python benchmarks/resolved_w.py --fvk 14900 --deflate # another fvk's deflation (resolved_w/fvk14900/)
+    python benchmarks/resolved_w.py --start 4 --release 2 # level 2 of the W 4 start without the dimple hold
+    python benchmarks/resolved_w.py --released     # the held and free states side by side
 
 Level 0: the deflation of the 2,562-vertex icosphere at fvk 6.06e4 (d/R 0.0122; or --fvk),
 nu 0.5, to dV/V 0.6 (``simulate`` into benchmarks/resolved_w/deflation/, resumed from its
@@ -421,6 +423,88 @@ def run_level(level: int, max_vertices: int, series: Series = Series(), retry: b
                                           "relax_seconds", "total_relax_seconds", "peak_rss_mb")}))
 
 
+# -- the free state: the dimple hold released ---------------------------------------------------
+#: What a level's ``released`` entry keeps of the free equilibrium (beside its cost and files).
+RELEASED_FIELDS = ("energy_total", "pressure_over_landau", "converged", "stable", "n_negative", "residual", "state",
+                   "folds", "folds_sd", "hinge_angle_max_deg", "folded_edges", "newton_iterations", "factorizations")
+
+
+def release_level(level: int, series: Series, budget_s: float):
+    """Re-solve a stored, converged level without the dimple hold (Newton from its positions at
+    the same volume, the hold's constraint removed) and store the free equilibrium beside it:
+    ``levelL_free.npz`` (positions) and ``released`` in ``levelL.json`` (its figures, how far the
+    vertices moved in mean edges, the held state's energy and hold reaction, cost, commit). A held
+    state is an equilibrium of the constrained problem; its hold reaction is the force that keeps
+    the dimple in place, so the free state is the one to compare across W when that is not a
+    lattice force. Not stored when Newton does not converge within ``budget_s``."""
+    from shellinfer.solver.budget import WallBudget, WallBudgetReached
+    from shellinfer.solver.deflate import DeflationSettings, _record
+    from shellinfer.solver.material import Material
+    from shellinfer.solver.model import model_on
+    from shellinfer.solver.newton import Continuation, find_equilibrium
+
+    t0 = time.perf_counter()
+    load0 = os.getloadavg()
+    meta = stored(level, series)
+    if meta is None or not meta.get("finished") or not meta.get("converged"):
+        raise SystemExit(f"level {level} of {series.folder}: no converged level stored to release")
+    state0, _ = deflated_state(series.fvk)
+    mat = Material(series.fvk, NU)
+    settings = DeflationSettings(dv_max=DV, seed=SEED)
+    model = model_on(mat, mesh_chain(level, series)[level].geometry)
+    solver = _solver(model, settings, WallBudget(t0 + budget_s))
+    x_held = _load_arrays(level, series)["x"]
+    v_t = model.volume0 * (1.0 - state0.dv)
+    try:
+        eq, _ = find_equilibrium(solver, x_held, v_t, Continuation(hold=None), np.random.default_rng(SEED))
+    except WallBudgetReached:
+        raise SystemExit(f"level {level}: the free solve did not finish within {budget_s:.0f} s (nothing stored)")
+    figures = _figures(model, eq, solver, _record(model, state0.k, state0.dv, eq, "", 0.0))
+    buf = io.BytesIO()
+    np.savez_compressed(buf, x=eq.x)
+    npz = series.folder / f"level{level}_free.npz"
+    npz.write_bytes(buf.getvalue())
+    released = {k: figures[k] for k in RELEASED_FIELDS}
+    released.update(moved_edges=float(np.linalg.norm(eq.x - x_held, axis=1).max() / model.geometry.mean_edge_length),
+                    held_energy_total=meta["energy_total"], held_hold_force=meta["hold_force"],
+                    wall_seconds=time.perf_counter() - t0,
+                    peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+                    load_average_start=load0[0], load_average_end=os.getloadavg()[0], commit=_commit(),
+                    npz=npz.name, npz_sha256=hashlib.sha256(buf.getvalue()).hexdigest())
+    js = _paths(level, series)[1]
+    js.write_text(json.dumps(dict(meta, released=released), indent=1) + "\n")
+    print(json.dumps(dict(level=level, series=series.name, **{k: released[k] for k in (
+        "energy_total", "held_energy_total", "folds", "stable", "moved_edges", "newton_iterations", "wall_seconds")})))
+
+
+RELEASED_COLUMNS = (("start W", "start_folds", "d"), ("level", "level", "d"), ("vertices", "vertices", "d"),
+                    ("hold (P_L)", "hold_force", ".4f"), ("E held", "energy_total", ".3f"),
+                    ("E free", "free_energy_total", ".3f"), ("free - held (kappa)", "free_change", "+.3f"),
+                    ("W held", "folds", "d"), ("W free", "free_folds", "d"), ("stable free", "free_stable", ""),
+                    ("n_neg free", "free_n_negative", ""), ("moved (edges)", "moved_edges", ".2f"),
+                    ("Newton it.", "free_newton_iterations", "d"), ("wall (s)", "free_wall_seconds", ".0f"),
+                    ("load", "free_load_average_start", ".1f"))
+
+
+def released_table(max_level: int, fvk: float = FVK) -> str:
+    """Markdown table of every released level at one fvk (the first series, then the starts):
+    the held and the free state side by side."""
+    folders = [fvk_root(fvk)] + sorted(fvk_root(fvk).glob("start_w*"), key=lambda p: int(p.name[len("start_w"):]))
+    rows = ["| " + " | ".join(c[0] for c in RELEASED_COLUMNS) + " |", "|" + " --- |" * len(RELEASED_COLUMNS)]
+    for f in folders:
+        series = Series(f.name, int(f.name[len("start_w"):]), fvk=fvk) if f.name.startswith("start_w") else Series(fvk=fvk)
+        for lv in range(max_level + 1):
+            m = stored(lv, series)
+            if m is None or "released" not in m:
+                continue
+            r = m["released"]
+            row = dict(latest(m), start_folds=series.start, **{f"free_{k}": v for k, v in r.items()},
+                       moved_edges=r["moved_edges"], free_change=r["energy_total"] - m["energy_total"])
+            rows.append("| " + " | ".join("-" if row.get(k) is None else (format(row[k], fmt) if fmt else str(row[k]))
+                                          for _, k, fmt in RELEASED_COLUMNS) + " |")
+    return "\n".join(rows)
+
+
 def _commit() -> str | None:
     """The checkout's commit (the live tree's: uncommitted edits are not in it)."""
     try:
@@ -614,6 +698,9 @@ def main():
                     help="read the stored levels again with the installed observer, then print the table")
     ap.add_argument("--retry", type=int, default=None, metavar="L",
                     help="Newton again from stored level L's iterate when it did not converge")
+    ap.add_argument("--release", type=int, default=None, metavar="L",
+                    help="re-solve stored level L without the dimple hold and store the free state beside it")
+    ap.add_argument("--released", action="store_true", help="print the table of the held and free states")
     ap.add_argument("--level", type=int, default=None, help=argparse.SUPPRESS)  # one level, in this process
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
@@ -635,6 +722,13 @@ def main():
         rc = subprocess.run(cmd, timeout=args.level_timeout).returncode
         if rc:
             raise SystemExit(rc)
+    if args.release is not None:
+        release_level(args.release, series, budget)
+        return
+    if args.released:
+        print(f"fvk {args.fvk:g}, nu {NU:g}, dV/V {DV}: held and free states (seed {SEED})")
+        print(released_table(args.levels, args.fvk))
+        return
     if args.starts:
         print(f"fvk {args.fvk:g}, nu {NU:g}, dV/V {DV}, W starts of amplitude {args.amplitude:g} (seed {SEED})")
         print(starts_table(args.levels, args.fvk))
