@@ -185,6 +185,19 @@ def rim_corners(rim: RimFit, noise_px: float) -> RimCorners | None:
     return count_rim_corners(np.nanmean(phi[keep], axis=1), np.nanmedian(r[keep], axis=1), noise_floor=noise_px)
 
 
+def band_corners(rim: RimFit, noise_px: float) -> RimCorners | None:
+    """The corner count of a rim found in the outline band (rim.find_band_rim), in blocks of CORNER_BLOCK
+    azimuths as rim_corners, but with the points at the outer limit kept: there the corners run out towards
+    the silhouette beyond the search, so each corner is a plateau at the limit, still one maximum of r
+    between two sagging sides (a bound from below, as rim_corners keeps the few of an uncensored rim)."""
+    n = len(rim.phi) // CORNER_BLOCK * CORNER_BLOCK
+    if n < 8 * CORNER_BLOCK or not np.isfinite(rim.r_px[:n]).all():
+        return None
+    r = np.median(rim.r_px[:n].reshape(-1, CORNER_BLOCK), axis=1)
+    phi = rim.phi[:n].reshape(-1, CORNER_BLOCK).mean(axis=1)
+    return count_rim_corners(phi, r, noise_floor=noise_px)
+
+
 def count_folds(img: np.ndarray, cx: float, cy: float, rim: RimFit, ellipse=None, noise_px: float = 0.5) -> FoldCount:
     """W, its sd and confidence, and the corner angles, from a found rim (see module docstring).
 

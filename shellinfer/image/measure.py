@@ -9,11 +9,11 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from ..errors import MeasurementError
-from .folds import CreaseCount, count_creases, count_folds
+from .folds import CreaseCount, band_corners, count_creases, count_folds
 from .io import read_pages
 from .outline import find_candidates, refine_outline
 from .fitting import fit_fourier
-from .rim import CLIPPED_MIN, RIM_SEARCH_LO, find_rim, fourier_order, radial_bin
+from .rim import CLIPPED_MIN, RIM_SEARCH_LO, find_band_rim, find_rim, fourier_order, radial_bin
 from .tilt import estimate_tilt, rim_in_frame
 
 log = logging.getLogger(__name__)
@@ -159,7 +159,8 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
                 out.append(_creases_or_sphere(img, fit, rim, base, r_sd, f"{deformed_note}; rim not measured",
                                               state="unknown", outline_k=fit.modulation_order))
             elif "not separable" in rim.reason and rim.coverage >= 0.75:
-                out.append(_creases_or_sphere(img, fit, rim, base, r_sd, rim.reason, state="unknown"))
+                out.append(_band_rim(img, fit, rng, base, r_sd)
+                           or _creases_or_sphere(img, fit, rim, base, r_sd, rim.reason, state="unknown"))
             elif rim.coverage < 0.75 or "too small" in rim.reason:
                 out.append(CapsuleMeasurement(**base, state="unknown", error=rim.reason,
                                               rim_clipped_fraction=rim.clipped_fraction))
@@ -170,7 +171,7 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
                 note = (f"no rim between {lo:.2f} R and {hi:.2f} R; a depression with its rim outside that band "
                         f"(opening angle below {math.degrees(math.asin(lo)):.0f} or above {math.degrees(math.asin(min(hi, 1.0))):.0f} deg, "
                         f"dV/V above {dv_over_v_cap(hi, 1.0)[1]:.2f}) shades like a sphere face-on and is not excluded")
-                out.append(_creases_or_sphere(img, fit, rim, base, r_sd, note))
+                out.append(_band_rim(img, fit, rng, base, r_sd) or _creases_or_sphere(img, fit, rim, base, r_sd, note))
             continue
         if rim.wall_band_px > 0 and np.isfinite(rim.search_limit_px):
             # Only the dimple's inner wall was traced (no crest line): a W-fold crease pattern across the
@@ -181,6 +182,36 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
                 continue
         out.append(_with_rim(img, fit, rim, base, r_sd, deformed_note))
     return out
+
+
+def _band_rim(img, fit, rng, base, r_sd) -> CapsuleMeasurement | None:
+    """A polygonal rim in the outline band (rim.find_band_rim), where the main search found none: W from its
+    corners (folds.band_corners), the rim radius the path's mean, censored towards R by the fraction of
+    azimuths at the band's outer limit (the corners beyond it); None when no such rim is found. The band's
+    null is drawn from a child generator, so the other capsules' nulls are those of the main search."""
+    rim = find_band_rim(img, fit.x, fit.y, fit.r, rng=rng.spawn(1)[0], edge_px=_edge_width(fit))
+    if not rim.found:
+        return None
+    corners = band_corners(rim, rim.radius_sd_px)  # half a radial bin: the path's location error
+    if corners is None or corners.folds < 3:
+        return None
+    f = rim.clipped_fraction
+    half = 0.5 * f * max(fit.r - rim.search_limit_px, 0.0)
+    r_rim, r_rim_sd = rim.radius_px + half, math.hypot(rim.radius_sd_px, half)
+    th, dv, dv_sd = dv_over_v_cap(r_rim, fit.r, r_rim_sd, r_sd)
+    cx, cy = fit.x, fit.y
+    angles = tuple(float(a % (2 * math.pi)) for a in corners.corner_azimuths)
+    r_at = np.interp(angles, rim.phi, rim.r_px, period=2 * math.pi) if angles else np.zeros(0)
+    tips = tuple((cx + r * math.cos(a), cy - r * math.sin(a)) for a, r in zip(angles, r_at))
+    curve = tuple((cx + r * math.cos(a), cy - r * math.sin(a)) for a, r in zip(rim.phi[::2], rim.r_px[::2]))
+    why = (f"no rim in the main search band; a {corners.folds}-cornered rim in the outline band (mean "
+           f"{rim.radius_px / fit.r:.2f} R, at the band's outer limit {rim.search_limit_px / fit.r:.3f} R on "
+           f"{100 * f:.0f} % of azimuths): rim radius and dV/V censored towards R")
+    return CapsuleMeasurement(**base, state="polygonal", error=why, rim_x_px=cx, rim_y_px=cy, rim_radius_px=r_rim,
+                              rim_radius_sd_px=r_rim_sd, rim_angle_rad=th, dv_over_v=dv,
+                              dv_over_v_sd=dv_sd if math.isfinite(dv_sd) else 0.5, folds=corners.folds,
+                              folds_sd=corners.folds_sd, folds_confidence=corners.p_polygonal,
+                              fold_angles_rad=angles, rim_clipped_fraction=f, rim_curve_px=curve, fold_tips_px=tips)
 
 
 def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=None,

@@ -19,7 +19,7 @@ such a crest is placed at that extremum (see feature_map, _near_crest, _locate_c
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
@@ -505,6 +505,75 @@ def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.
     rr = np.where(curve.inliers, rr, np.nan)
     return RimFit(True, "", score, null, coverage, phi, rr, curve, x, y, r0, r0_sd, clipped_fraction=at_outer,
                   search_limit_px=r_hi, at_limit=outer, wall_band_px=2.0 * float(max(broad)) * dr if wall else 0.0)
+
+
+# The outline band (a deep depression's rim beyond the main search limit, docs/image.md step 5): searched from
+# BAND_LO R, overlapping the main band's outer end so that a rim whose sides sag inside the main limit is
+# followed continuously, to BAND_EDGE_WIDTHS outline edge widths inside R (the silhouette's own step).
+BAND_LO = 0.86
+BAND_EDGE_WIDTHS = 2.0
+# Radial bins of the band's map, in main-map bins: the band is ~0.1 R wide and a deep rim's sides sag only
+# 2-5 % of R below its corners, so it is sampled twice as finely.
+BAND_BIN_FRACTION = 0.5
+BAND_BINS_MIN = 12  # fewest radial bins the band must span (capsules of R >~ 45 px)
+# Crest-sense ridge scales of the band map: the narrow ones (bins) and these (units of R): a deep rim's
+# crest is a line 0.01-0.03 R wide there.
+BAND_SCALES_R = (0.01, 0.02)
+
+
+def find_band_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.Generator,
+                  edge_px: float = 2.0) -> RimFit:
+    """A rim in the outline band (BAND_LO R to R - BAND_EDGE_WIDTHS edge widths), where the main search
+    (find_rim) does not look because the outline's own edge dominates the map there.
+
+    The capsule's silhouette is round and centred (the caller's outline fit), so the outline's edge and the
+    sphere's limb shading are the same on every azimuth: each radius' azimuthal median is removed, and what
+    is left varies with azimuth. A deep polygonal rim does: its corners run out towards the silhouette and
+    its sides sag inwards between them (scallops). The crest is where the surface faces the viewer, an
+    intensity extremum of the capsule centre's sense (as the main map's broad ridges): the signed ridge
+    response at the narrow scales and BAND_SCALES_R, in units of its robust scatter; the closed path and its
+    coherence test are the main search's. An axisymmetric rim in the band is the same on every azimuth and
+    is removed with the median: this search only finds rims that are not round, and whether the path is a
+    polygon is for the corner count (folds.band_corners). ``r_px`` holds the path radii; those at the
+    outer limit (corners beyond it) are marked in ``at_limit``.
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    dr = BAND_BIN_FRACTION * radial_bin(R)
+    r_lo, r_hi = BAND_LO * R, R - BAND_EDGE_WIDTHS * edge_px
+    n_r = int((r_hi - r_lo) / dr) + 1 if r_hi > r_lo else 0
+    none = RimFit(False, "", 0.0, 0.0, 0.0, np.zeros(0), np.zeros(0), None, search_limit_px=r_hi)
+    if n_r < BAND_BINS_MIN:
+        return replace(none, reason="outline band too narrow to search")
+    phi, r, P = polar_map(img, cx, cy, r_lo, r_hi, n_r, blur=0.5 * dr if dr > 1 else 0.0)
+    pol = _polarity(img, cx, cy, R)
+    if not np.isfinite(P).all() or pol == 0.0:
+        return replace(none, reason="outline band not searchable (cut by the border or no contrast)")
+    D = P - np.median(P, axis=0, keepdims=True)
+    D = gaussian_filter1d(D, 3.0, axis=0, mode="wrap")  # along the rim, as feature_map
+    G = np.full(D.shape, -np.inf)
+    S = np.zeros(D.shape)
+    for s in sorted(set(NARROW_SCALES) | {f * R / dr for f in BAND_SCALES_R}):
+        g = -pol * gaussian_filter1d(D, s, axis=1, order=2, mode="nearest") * s * s
+        win = g > G
+        G, S = np.where(win, g, G), np.where(win, s, S)
+    med = np.median(G)
+    Z = np.ascontiguousarray((G - med) / (1.4826 * np.median(np.abs(G - med)) + 1e-12))
+    arc = 2 * np.pi * r_hi / len(phi) / dr
+    path, score, null, prominence, null_prom = _path_search(Z, np.ascontiguousarray(S), int(np.ceil(2.0 * arc)) + 1, rng)
+    log.debug("band path score %.2f null %.2f prominence %.2f null %.2f", score, null, prominence, null_prom)
+    if not _coherent(score, null, prominence, null_prom):
+        return replace(none, reason="no rim in the outline band", score=score, null_score=null, coverage=1.0)
+    outer = path >= n_r - 2
+    # Sub-bin: the parabola through the map's three values about the path (the bins quantise a side's sag,
+    # 2-5 % of R, into a few steps, which the corner count would read as noise).
+    i, j = np.arange(len(phi)), np.clip(path, 1, n_r - 2)
+    a, e, c = Z[i, j - 1], Z[i, j], Z[i, j + 1]
+    den = a - 2 * e + c
+    off = np.where((den < 0) & (path == j), 0.5 * (a - c) / np.where(den < 0, den, -1.0), 0.0)
+    rr = r_lo + (path + np.clip(off, -1.0, 1.0)) * dr
+    return RimFit(True, "", score, null, 1.0, phi, rr, None, cx, cy, float(np.mean(rr)), 0.5 * dr,
+                  clipped_fraction=float(np.mean(outer)), search_limit_px=r_hi, at_limit=outer)
 
 
 def _path_search(Z, S, kmax, rng):
