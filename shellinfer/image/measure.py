@@ -180,15 +180,22 @@ def measure_array(img: np.ndarray, *, file: str = "<array>", page: int = 0,
             if cc is not None:
                 out.append(_creases_or_sphere(img, fit, rim, base, r_sd, "", cc=cc))
                 continue
-        out.append(_with_rim(img, fit, rim, base, r_sd, deformed_note))
+        m = _with_rim(img, fit, rim, base, r_sd, deformed_note)
+        if m.state == "axisymmetric" and rim.clipped_fraction > CLIPPED_MIN:
+            # A round rim censored at the search limit may lie beyond it: a polygonal rim in the outline band
+            # is then the crest, and the round feature found inside it the dimple's inner wall.
+            m = _band_rim(img, fit, rng, base, r_sd, f"round rim at the main search limit on "
+                          f"{100 * rim.clipped_fraction:.0f} % of azimuths") or m
+        out.append(m)
     return out
 
 
-def _band_rim(img, fit, rng, base, r_sd) -> CapsuleMeasurement | None:
+def _band_rim(img, fit, rng, base, r_sd, main="no rim in the main search band") -> CapsuleMeasurement | None:
     """A polygonal rim in the outline band (rim.find_band_rim), where the main search found none: W from its
     corners (folds.band_corners), the rim radius the path's mean, censored towards R by the fraction of
     azimuths at the band's outer limit (the corners beyond it); None when no such rim is found. The band's
-    null is drawn from a child generator, so the other capsules' nulls are those of the main search."""
+    null is drawn from a child generator, so the other capsules' nulls are those of the main search. ``main``
+    says what the main search found (the note's first part)."""
     rim = find_band_rim(img, fit.x, fit.y, fit.r, rng=rng.spawn(1)[0], edge_px=_edge_width(fit))
     if not rim.found:
         return None
@@ -204,7 +211,7 @@ def _band_rim(img, fit, rng, base, r_sd) -> CapsuleMeasurement | None:
     r_at = np.interp(angles, rim.phi, rim.r_px, period=2 * math.pi) if angles else np.zeros(0)
     tips = tuple((cx + r * math.cos(a), cy - r * math.sin(a)) for a, r in zip(angles, r_at))
     curve = tuple((cx + r * math.cos(a), cy - r * math.sin(a)) for a, r in zip(rim.phi[::2], rim.r_px[::2]))
-    why = (f"no rim in the main search band; a {corners.folds}-cornered rim in the outline band (mean "
+    why = (f"{main}; a {corners.folds}-cornered rim in the outline band (mean "
            f"{rim.radius_px / fit.r:.2f} R, at the band's outer limit {rim.search_limit_px / fit.r:.3f} R on "
            f"{100 * f:.0f} % of azimuths): rim radius and dV/V censored towards R")
     return CapsuleMeasurement(**base, state="polygonal", error=why, rim_x_px=cx, rim_y_px=cy, rim_radius_px=r_rim,

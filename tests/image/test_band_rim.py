@@ -6,7 +6,8 @@ dev_0107 capsule 1 (development corpus, fluorescence, procedural W = 10, dV/V 0.
 plain to the eye just inside the bright limb. The main search ends at 0.92 R, so no rim was found there and the
 capsule read `spherical`. rim.find_band_rim searches the band out to the outline with each radius' azimuthal
 median removed (the round outline's own edge is the same on every azimuth) and folds.band_corners counts the
-path's corners. dev_0056 capsule 1 (fluorescence, a sphere) is the guard: its band holds no coherent path.
+path's corners. dev_0144 capsule 0: a round rim censored at the main limit gives way to a polygonal rim in the
+band. dev_0056 capsule 1 (fluorescence, a sphere) is the guard: its band holds no coherent path.
 
 The crops are the corpus images around the capsule, stored with the truth centre, radius (crop pixels), W,
 dV/V and rim radius (units of R).
@@ -39,6 +40,15 @@ def test_scalloped_rim_in_the_outline_band_is_counted():
     # The censored rim radius holds the true one (0.955 R) within its sd.
     assert abs(m.rim_radius_px - rim_radius * R) <= max(m.rim_radius_sd_px, 0.01 * R), (m.rim_radius_px, m.rim_radius_sd_px)
     assert len(m.fold_tips_px) == m.folds
+
+
+def test_censored_round_rim_gives_way_to_the_band_rim():
+    # dev_0144 capsule 0 (fluorescence, procedural W = 7, rim 0.942 R, tilt 12 deg): the main search found a
+    # round feature at its 0.92 R limit on 10 % of azimuths and read it axisymmetric; the crest lies beyond.
+    img, (cx, cy, R), w, _ = _crop("dev_0144_0")
+    m = _nearest(img, cx, cy)
+    assert m.state == "polygonal" and abs(m.folds - w) <= 1, (m.state, m.folds, m.error)
+    assert "outline band" in m.error
 
 
 def test_sphere_has_no_rim_in_the_outline_band():
