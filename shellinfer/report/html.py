@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import __version__
 from ..conventions import FOLDS_MIN, QUANTILES, UNITS
-from ..laws import FOLDS_WINDOW
+from ..laws import FOLDS_WINDOW, RESOLVED_FOLDS, d_over_r_from, folds_deflated
 from ..fileio import atomic_write_bytes
 from .figures import AXIS_LABELS, corner_figure, figure_png_base64, folds_predictive_figure, poisson_figure, trace_figure
 from .numbers import estimate, format_number, format_with_sd, quantile_texts, times_ten
@@ -55,16 +55,19 @@ TABLE_ORDER = ("thickness_um", "d_over_r", "fvk", "poisson", "young_pa", "dv_ove
 #: Quantile columns, in increasing order of probability.
 QUANTILE_HEADERS = ("5 %", "16 %", "50 %", "84 %", "95 %")
 
-#: The paper's fold law at the check point quoted in the model-status caveat (Quilliet 2012, fig. W_moyenn).
-_LAW_CHECK_FVK, _LAW_CHECK_W = 6.06e4, 8.5
+def _resolved_folds_text() -> str:
+    """The solver's fold count on resolved meshes against the paper's law, one phrase per check
+    point of laws.RESOLVED_FOLDS ("W = 4 at gamma = 1.49e4, nu = 0.5, dV/V = 0.6 (the law: 6.0)")."""
+    return " and ".join(f"W = {w} at \u03b3 = {format_number(g)}, \u03bd = {nu:g}, \u0394V/V = {dv:g} "
+                        f"(the law: {float(folds_deflated(d_over_r_from(g, nu))):.1f})"
+                        for g, nu, dv, w in RESOLVED_FOLDS)
+
 
 MODEL_STATUS = (
     "The thickness rests on the paper's fold law W = 0.94 (d/R)^(\u22121/2) (forward model 'laws'), "
-    "which shellinfer's own 3D solver does not reproduce: on meshes that resolve the rim (10,242 and "
-    f"40,962 vertices) it gives W = 4\u20135 where the law gives about {_LAW_CHECK_W:g} "
-    f"(\u03b3 = {format_number(_LAW_CHECK_FVK)}, \u03bd = 0.5). The d/R reported is what the published law "
-    "implies, not a value the project's simulations confirm (README, \"Limits\"; docs/solver.md, "
-    "\"Fold count W\")."
+    "which shellinfer's own 3D solver does not reproduce: on locally refined meshes that resolve the rim "
+    f"and the s-cone tips it gives {_resolved_folds_text()}. The d/R reported is what the published law "
+    "implies, not a value the project's simulations confirm (README, \"Limits\"; docs/resolved_w.md)."
 )
 
 TABLES_FOLDS_STATUS = (
@@ -301,9 +304,8 @@ def _forward_phrase(post) -> str:
     if p.observation.uses_folds and _folds_law_extrapolated(post):
         text += "; at this capsule's \u0394V/V the law is extrapolated with a widened scatter"
     if p.observation.uses_folds:
-        text += (f". shellinfer's own 3D solver does not reproduce this fold law on meshes that resolve the rim "
-                 f"(W = 4\u20135 where the law gives about {_LAW_CHECK_W:g} at \u03b3 = {format_number(_LAW_CHECK_FVK)}), "
-                 "so the result rests on the paper's law")
+        text += (". shellinfer's own 3D solver does not reproduce this fold law on meshes that resolve the rim "
+                 f"and the s-cone tips ({_resolved_folds_text()}), so the result rests on the paper's law")
     return text + "."
 
 
