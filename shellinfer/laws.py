@@ -19,11 +19,10 @@ FOLDS_PREFACTOR, FOLDS_EXPONENT = 0.940, -0.5
 #: Below this gamma the paper finds no second (polygonal) buckling (Quilliet 2012, eq. (10)).
 FVK_BUCKLE2_MIN = 4170.0
 
-#: The fold count of shellinfer's own solver where the meshes resolve the rim and the s-cone tips
-#: (locally refined, docs/resolved_w.md): (gamma, nu, DeltaV/V, W) of the lowest stable state found
-#: on the finest level computed (gamma 1.49e4: 80,382 vertices, energy +0.35 % from the level
-#: below; 6.06e4: 82,430 vertices, +1.55 %). The paper's law gives W 6.0 and 8.5 there.
-RESOLVED_FOLDS = ((1.49e4, 0.5, 0.6, 4), (6.06e4, 0.5, 0.6, 4))
+#: The fold count of shellinfer's own solver on locally refined meshes (docs/resolved_w.md, "In
+#: short"): (gamma, nu, DeltaV/V, W of the lowest stable state found on the finest level, that
+#: state's relative energy change under its last refinement).
+RESOLVED_FOLDS = ((1.49e4, 0.5, 0.6, 4, 0.0035), (6.06e4, 0.5, 0.6, 4, 0.0155))
 
 
 def folds_deflated_stats(folds) -> tuple[float, float]:

@@ -21,6 +21,7 @@ from .. import __version__
 from ..conventions import FOLDS_MIN, QUANTILES, UNITS
 from ..laws import FOLDS_WINDOW, RESOLVED_FOLDS, d_over_r_from, folds_deflated
 from ..fileio import atomic_write_bytes
+from ..solver.refine import RESOLVED_ENERGY_REL
 from .figures import AXIS_LABELS, corner_figure, figure_png_base64, folds_predictive_figure, poisson_figure, trace_figure
 from .numbers import estimate, format_number, format_with_sd, quantile_texts, times_ten
 from .predictive import PREDICTIVE_LEVEL, folds_check
@@ -56,17 +57,22 @@ TABLE_ORDER = ("thickness_um", "d_over_r", "fvk", "poisson", "young_pa", "dv_ove
 QUANTILE_HEADERS = ("5 %", "16 %", "50 %", "84 %", "95 %")
 
 def _resolved_folds_text() -> str:
-    """The solver's fold count on resolved meshes against the paper's law, one phrase per check
-    point of laws.RESOLVED_FOLDS ("W = 4 at gamma = 1.49e4, nu = 0.5, dV/V = 0.6 (the law: 6.0)")."""
-    return " and ".join(f"W = {w} at \u03b3 = {format_number(g)}, \u03bd = {nu:g}, \u0394V/V = {dv:g} "
-                        f"(the law: {float(folds_deflated(d_over_r_from(g, nu))):.1f})"
-                        for g, nu, dv, w in RESOLVED_FOLDS)
+    """The solver's fold count on refined meshes against the paper's law, one phrase per check
+    point of laws.RESOLVED_FOLDS, with how far the state is from converged in the mesh
+    ("W = 4 at gamma = 1.49e4, nu = 0.5, dV/V = 0.6 (the law: 6.0; energy +0.35 % under the last
+    refinement)"); "not yet converged" where that change is above refine.RESOLVED_ENERGY_REL."""
+    def phrase(g, nu, dv, w, change):
+        law = float(folds_deflated(d_over_r_from(g, nu)))
+        status = "" if change < RESOLVED_ENERGY_REL else ": not yet converged"
+        return (f"W = {w} at \u03b3 = {format_number(g)}, \u03bd = {nu:g}, \u0394V/V = {dv:g} (the law: {law:.1f}; "
+                f"energy +{100 * change:.2f} % under the last refinement{status})")
+    return " and ".join(phrase(*point) for point in RESOLVED_FOLDS)
 
 
 MODEL_STATUS = (
     "The thickness rests on the paper's fold law W = 0.94 (d/R)^(\u22121/2) (forward model 'laws'), "
-    "which shellinfer's own 3D solver does not reproduce: on locally refined meshes that resolve the rim "
-    f"and the s-cone tips it gives {_resolved_folds_text()}. The d/R reported is what the published law "
+    "which shellinfer's own 3D solver does not reproduce: on locally refined meshes (up to ~80,000 "
+    f"vertices) it gives {_resolved_folds_text()}. The d/R reported is what the published law "
     "implies, not a value the project's simulations confirm (README, \"Limits\"; docs/resolved_w.md)."
 )
 
@@ -304,8 +310,8 @@ def _forward_phrase(post) -> str:
     if p.observation.uses_folds and _folds_law_extrapolated(post):
         text += "; at this capsule's \u0394V/V the law is extrapolated with a widened scatter"
     if p.observation.uses_folds:
-        text += (". shellinfer's own 3D solver does not reproduce this fold law on meshes that resolve the rim "
-                 f"and the s-cone tips ({_resolved_folds_text()}), so the result rests on the paper's law")
+        text += (". shellinfer's own 3D solver does not reproduce this fold law on locally refined meshes "
+                 f"({_resolved_folds_text()}), so the result rests on the paper's law")
     return text + "."
 
 

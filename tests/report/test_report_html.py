@@ -117,12 +117,14 @@ def test_model_status_caveat_only_when_the_fold_law_is_used(typed):
 
 
 def test_model_status_gives_the_resolved_fold_count_against_the_law():
-    """The caveat quotes the solver's W on resolved meshes beside the paper's law at the same
-    shells, the law's value computed, not written in (gamma 6.06e4, nu 0.5: 0.94 / sqrt(0.0122) = 8.5)."""
+    """The caveat quotes the solver's W on refined meshes beside the paper's law at the same shells,
+    the law's value computed, not written in (gamma 6.06e4, nu 0.5: 0.94 / sqrt(0.0122) = 8.5), and
+    says which state is not converged in the mesh (energy change above 1 % a level)."""
     from shellinfer.report.html import MODEL_STATUS
 
-    assert "W = 4 at \u03b3 = 6.06\u00a0\u00d7\u00a010\u2074, \u03bd = 0.5, \u0394V/V = 0.6 (the law: 8.5)" in MODEL_STATUS
-    assert "(the law: 6.0)" in MODEL_STATUS
+    assert ("W = 4 at \u03b3 = 6.06\u00a0\u00d7\u00a010\u2074, \u03bd = 0.5, \u0394V/V = 0.6 (the law: 8.5; energy "
+            "+1.55 % under the last refinement: not yet converged)") in MODEL_STATUS
+    assert "(the law: 6.0; energy +0.35 % under the last refinement)" in MODEL_STATUS
 
 
 def test_measured_data_are_said_to_be_measured(measured):
