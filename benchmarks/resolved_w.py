@@ -136,13 +136,22 @@ def stored(level: int, series: Series = Series()) -> dict | None:
 
 
 def _save(level: int, arrays: dict, meta: dict, series: Series = Series()):
+    """The level's npz, then its JSON with the npz's checksum, each written atomically (a kill
+    between the two leaves the new npz under the old JSON: ``stored`` then refuses the level)."""
+    from shellinfer.fileio import atomic_write_bytes
+
     npz, js = _paths(level, series)
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     data = buf.getvalue()
-    npz.write_bytes(data)
-    js.write_text(json.dumps(dict(meta, finished=True, npz=npz.name, npz_sha256=hashlib.sha256(data).hexdigest()),
-                             indent=1) + "\n")
+    atomic_write_bytes(npz, data)
+    _write_json(js, dict(meta, finished=True, npz=npz.name, npz_sha256=hashlib.sha256(data).hexdigest()))
+
+
+def _write_json(path: Path, meta: dict):
+    from shellinfer.fileio import atomic_write_bytes
+
+    atomic_write_bytes(path, (json.dumps(meta, indent=1) + "\n").encode())
 
 
 def _load_arrays(level: int, series: Series = Series()) -> dict:
@@ -308,13 +317,21 @@ ATTEMPT_FIELDS = ("stop_reason", "converged", "newton_iterations", "factorizatio
 
 
 def _attempt_total(meta: dict, key: str):
-    """``key`` summed over a stored level's attempts (levels stored before the total was kept)."""
-    return sum(a.get(key) or 0 for a in meta["attempts"]) if meta.get("attempts") else meta.get(key)
+    """``key`` summed over a stored level's attempts (levels stored before the totals were kept
+    included)."""
+    return sum(a.get(key) or 0 for a in (meta.get("attempts") or _legacy_attempts(meta)))
+
+
+def _legacy_attempts(meta: dict) -> list[dict]:
+    """The attempts of a level stored before ``attempts`` was kept: its ``first_attempt`` (a
+    --retry of that time kept the first attempt's figures there), then the level itself."""
+    first = [{k: meta["first_attempt"].get(k) for k in ATTEMPT_FIELDS}] if "first_attempt" in meta else []
+    return first + [{k: meta.get(k) for k in ATTEMPT_FIELDS}]
 
 
 def _attempts(previous: dict | None, meta: dict) -> dict:
     """``attempts`` (the earlier ones of a stored level, then this one) and their totals."""
-    earlier = [] if previous is None else previous.get("attempts") or [{k: previous.get(k) for k in ATTEMPT_FIELDS}]
+    earlier = [] if previous is None else previous.get("attempts") or _legacy_attempts(previous)
     attempts = earlier + [{k: meta.get(k) for k in ATTEMPT_FIELDS}]
     total = lambda k: sum(a.get(k) or 0 for a in attempts)  # noqa: E731
     return dict(attempts=attempts, total_newton_iterations=total("newton_iterations"),
@@ -441,13 +458,14 @@ def release_level(level: int, series: Series, budget_s: float):
     from shellinfer.solver.deflate import DeflationSettings, _record
     from shellinfer.solver.material import Material
     from shellinfer.solver.model import model_on
+    from shellinfer.fileio import atomic_write_bytes
     from shellinfer.solver.newton import Continuation, find_equilibrium
 
     t0 = time.perf_counter()
     load0 = os.getloadavg()
     meta = stored(level, series)
     if meta is None or not meta.get("finished") or not meta.get("converged"):
-        raise SystemExit(f"level {level} of {series.folder}: no converged level stored to release")
+        raise SystemExit(f"resolved_w: level {level} of {series.folder}: no converged level stored to release")
     state0, _ = deflated_state(series.fvk)
     mat = Material(series.fvk, NU)
     settings = DeflationSettings(dv_max=DV, seed=SEED)
@@ -458,12 +476,15 @@ def release_level(level: int, series: Series, budget_s: float):
     try:
         eq, _ = find_equilibrium(solver, x_held, v_t, Continuation(hold=None), np.random.default_rng(SEED))
     except WallBudgetReached:
-        raise SystemExit(f"level {level}: the free solve did not finish within {budget_s:.0f} s (nothing stored)")
+        raise SystemExit(f"resolved_w: level {level}: the free solve did not finish within {budget_s:.0f} s "
+                         "(nothing stored)")
+    if not eq.converged:
+        raise SystemExit(f"resolved_w: level {level}: the free solve did not converge (nothing stored)")
     figures = _figures(model, eq, solver, _record(model, state0.k, state0.dv, eq, "", 0.0))
     buf = io.BytesIO()
     np.savez_compressed(buf, x=eq.x)
     npz = series.folder / f"level{level}_free.npz"
-    npz.write_bytes(buf.getvalue())
+    atomic_write_bytes(npz, buf.getvalue())
     released = {k: figures[k] for k in RELEASED_FIELDS}
     released.update(moved_edges=float(np.linalg.norm(eq.x - x_held, axis=1).max() / model.geometry.mean_edge_length),
                     held_energy_total=meta["energy_total"], held_hold_force=meta["hold_force"],
@@ -471,8 +492,7 @@ def release_level(level: int, series: Series, budget_s: float):
                     peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
                     load_average_start=load0[0], load_average_end=os.getloadavg()[0], commit=_commit(),
                     npz=npz.name, npz_sha256=hashlib.sha256(buf.getvalue()).hexdigest())
-    js = _paths(level, series)[1]
-    js.write_text(json.dumps(dict(meta, released=released), indent=1) + "\n")
+    _write_json(_paths(level, series)[1], dict(meta, released=released))
     print(json.dumps(dict(level=level, series=series.name, **{k: released[k] for k in (
         "energy_total", "held_energy_total", "folds", "stable", "moved_edges", "newton_iterations", "wall_seconds")})))
 
@@ -538,9 +558,7 @@ def reobserve(max_level: int, series: Series = Series()):
         js = _paths(lv, series)[1]
         meta = json.loads(js.read_text())
         meta["reobserved"] = dict(reading, solver_version=__version__, date=time.strftime("%Y-%m-%d"))
-        tmp = js.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(meta, indent=1) + "\n")
-        os.replace(tmp, js)
+        _write_json(js, meta)
         print(f"level {lv}: {reading['state']} W {reading['folds']} (run: {meta['state']} W {meta['folds']}), "
               f"rim {reading['rim_angle_rad']:.2f} rad, depth {reading['depth_over_r']:.2f} R")
 
@@ -634,9 +652,8 @@ def starts_table(max_level: int, fvk: float = FVK) -> str:
             m["energy_change"] = None if prev is None or not m["converged"] else m["energy_total"] / prev - 1
             if not m["converged"]:
                 m["stable"] = "stopped (wall budget)" if m.get("stop_reason") == "wall budget" else "not converged"
-            m.update(newton_iterations=m.get("total_newton_iterations", m["newton_iterations"]),
-                     factorizations=m.get("total_factorizations", _attempt_total(m, "factorizations")),
-                     relax_seconds=m.get("total_relax_seconds", m["relax_seconds"]))
+            m.update({k: m.get(f"total_{k}", _attempt_total(m, k))
+                      for k in ("newton_iterations", "factorizations", "relax_seconds")})
             cells = ["-" if m.get(k) is None else (format(m[k], fmt) if fmt else str(m[k])) for _, k, fmt in START_COLUMNS]
             rows.append("| " + " | ".join(cells) + " |")
             prev = m["energy_total"] if m["converged"] else None
@@ -664,13 +681,15 @@ def run_levels(levels: int, series: Series, max_vertices: int, timeout: float, b
         if meta is not None and not again:
             return  # did not fit, or no equilibrium: the series stops there
         try:
-            subprocess.run(_level_command(level, series, max_vertices, budget, again), check=True, timeout=timeout)
+            rc = subprocess.run(_level_command(level, series, max_vertices, budget, again), timeout=timeout).returncode
         except subprocess.TimeoutExpired:
             if not again:  # a continued level keeps its stored iterate
-                _paths(level, series)[1].write_text(json.dumps(dict(level=level, finished=False, timeout_s=timeout,
-                                                                    load_average=os.getloadavg()[0])) + "\n")
+                _write_json(_paths(level, series)[1], dict(level=level, finished=False, timeout_s=timeout,
+                                                           load_average=os.getloadavg()[0]))
             print(f"level {level} did not finish within {timeout:.0f} s: the series stops there")
             return
+        if rc:
+            raise SystemExit(f"resolved_w: level {level}'s process exited with status {rc}")
         if not stored(level, series).get("converged"):
             print(f"level {level} stored unconverged ({stored(level, series).get('stop_reason')}): the series "
                   f"stops there")
@@ -708,6 +727,9 @@ def main():
         logging.getLogger(name).setLevel(logging.INFO if args.retry is not None else logging.WARNING)
     series = series_of(args.series, args.start, args.amplitude, args.fvk)
     budget = args.level_timeout - BUDGET_MARGIN_S if args.budget is None else args.budget
+    if not 0 < budget < args.level_timeout:
+        raise SystemExit(f"resolved_w: --budget {budget:g} s must lie between 0 and --level-timeout "
+                         f"({args.level_timeout:g} s)")
     if args.deflate:
         fvk_root(args.fvk).mkdir(parents=True, exist_ok=True)
         _, summary = deflated_state(args.fvk)
@@ -719,7 +741,11 @@ def main():
         return
     if args.retry is not None:
         cmd = _level_command(args.retry, series, args.max_vertices, budget, retry=True)
-        rc = subprocess.run(cmd, timeout=args.level_timeout).returncode
+        try:
+            rc = subprocess.run(cmd, timeout=args.level_timeout).returncode
+        except subprocess.TimeoutExpired:
+            raise SystemExit(f"resolved_w: the retry of level {args.retry} did not finish within "
+                             f"{args.level_timeout:g} s (its stored iterate is kept)")
         if rc:
             raise SystemExit(rc)
     if args.release is not None:
