@@ -149,6 +149,13 @@ class NewtonSettings:
     # them (docs/solver.md "The deep W 4 branch").
     predictor_fractions: tuple = (1.0,)
 
+    def __post_init__(self):
+        fractions = self.predictor_fractions
+        fractions = (fractions,) if np.isscalar(fractions) else tuple(fractions)
+        if not fractions or any(not f > 0 for f in fractions):
+            raise ValueError(f"predictor_fractions: positive step fractions, at least one (got {self.predictor_fractions!r})")
+        object.__setattr__(self, "predictor_fractions", tuple(float(f) for f in fractions))
+
 
 @dataclass(frozen=True)
 class Equilibrium:

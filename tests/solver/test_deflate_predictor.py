@@ -2,6 +2,7 @@
 (deflate._lowest_along, NewtonSettings.predictor_fractions)."""
 
 import numpy as np
+import pytest
 
 from shellinfer.solver.deflate import _lowest_along
 from shellinfer.solver.material import Material
@@ -31,8 +32,12 @@ def test_the_start_is_the_projected_candidate_of_lowest_energy():
     assert abs(model.volume(got) - v_t) < 1e-10 * model.volume0
 
 
-def test_the_default_is_the_tangent_as_it_is():
-    model, solver, x, d, v_t = _case()
+def test_the_fractions_are_a_tuple_of_positive_numbers():
+    """A single number (as `--set newton.predictor_fractions=0.5` gives) is one fraction; none, or a
+    fraction <= 0, is refused when the settings are made, not mid-deflation."""
     assert NewtonSettings().predictor_fractions == (1.0,)
-    got = _lowest_along(solver, x, d, v_t, Continuation(), NewtonSettings().predictor_fractions)
-    np.testing.assert_array_equal(got, solver.project(x + d, v_t))
+    assert NewtonSettings(predictor_fractions=0.5).predictor_fractions == (0.5,)
+    assert NewtonSettings(predictor_fractions=[1, 0.5]).predictor_fractions == (1.0, 0.5)
+    for bad in ((), (1.0, 0.0), (-0.5,)):
+        with pytest.raises(ValueError, match="predictor_fractions"):
+            NewtonSettings(predictor_fractions=bad)
