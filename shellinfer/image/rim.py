@@ -571,7 +571,7 @@ def find_band_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.ra
     a, e, c = Z[i, j - 1], Z[i, j], Z[i, j + 1]
     den = a - 2 * e + c
     off = np.where((den < 0) & (path == j), 0.5 * (a - c) / np.where(den < 0, den, -1.0), 0.0)
-    rr = r_lo + (path + np.clip(off, -1.0, 1.0)) * dr
+    rr = np.interp(path + np.clip(off, -1.0, 1.0), np.arange(n_r), r)  # the map's own radii (its bins span r_lo..r_hi)
     return RimFit(True, "", score, null, 1.0, phi, rr, None, cx, cy, float(np.mean(rr)), 0.5 * dr,
                   clipped_fraction=float(np.mean(outer)), search_limit_px=r_hi, at_limit=outer)
 
