@@ -8,6 +8,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
+from ..conventions import FOLDS_MIN
 from ..errors import MeasurementError
 from .folds import CreaseCount, band_corners, count_creases, count_folds
 from .io import read_pages
@@ -17,6 +18,10 @@ from .rim import CLIPPED_MIN, RIM_SEARCH_LO, find_band_rim, find_rim, fourier_or
 from .tilt import estimate_tilt, rim_in_frame
 
 log = logging.getLogger(__name__)
+
+#: dV/V's sd where the rim radius bounds it on one side only (censored towards R, dv_over_v_cap gives no
+#: finite sd): half of dV/V's range.
+UNBOUNDED_DV_SD = 0.5
 
 NAN = float("nan")
 # Outline harmonic (order >= 2, relative to R) above which the silhouette is not a sphere's: the depression
@@ -200,7 +205,7 @@ def _band_rim(img, fit, rng, base, r_sd, main="no rim in the main search band") 
     if not rim.found:
         return None
     corners = band_corners(rim, rim.radius_sd_px)  # half a radial bin: the path's location error
-    if corners is None or corners.folds < 3:
+    if corners is None or corners.folds < FOLDS_MIN:
         return None
     f = rim.clipped_fraction
     half = 0.5 * f * max(fit.r - rim.search_limit_px, 0.0)
@@ -216,7 +221,7 @@ def _band_rim(img, fit, rng, base, r_sd, main="no rim in the main search band") 
            f"{100 * f:.0f} % of azimuths): rim radius and dV/V censored towards R")
     return CapsuleMeasurement(**base, state="polygonal", error=why, rim_x_px=cx, rim_y_px=cy, rim_radius_px=r_rim,
                               rim_radius_sd_px=r_rim_sd, rim_angle_rad=th, dv_over_v=dv,
-                              dv_over_v_sd=dv_sd if math.isfinite(dv_sd) else 0.5, folds=corners.folds,
+                              dv_over_v_sd=dv_sd if math.isfinite(dv_sd) else UNBOUNDED_DV_SD, folds=corners.folds,
                               folds_sd=corners.folds_sd, folds_confidence=corners.p_polygonal,
                               fold_angles_rad=angles, rim_clipped_fraction=f, rim_curve_px=curve, fold_tips_px=tips)
 
@@ -255,7 +260,7 @@ def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=No
     tips = tuple((cx + r_rim * math.cos(a), cy - r_rim * math.sin(a)) for a in cc.angles_rad)
     return CapsuleMeasurement(**base, state="polygonal", error=why, rim_x_px=cx, rim_y_px=cy, rim_radius_px=r_rim,
                               rim_radius_sd_px=r_rim_sd, rim_angle_rad=th, dv_over_v=dv,
-                              dv_over_v_sd=dv_sd if math.isfinite(dv_sd) else 0.5, folds=cc.folds,
+                              dv_over_v_sd=dv_sd if math.isfinite(dv_sd) else UNBOUNDED_DV_SD, folds=cc.folds,
                               folds_sd=cc.folds_sd, folds_confidence=cc.confidence, fold_angles_rad=cc.angles_rad,
                               rim_clipped_fraction=rim.clipped_fraction, fold_tips_px=tips)
 
