@@ -35,6 +35,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from overrides import split_overrides
+
 
 def child(args):
     """One timed deflation in this process; prints one JSON line (the last line of stdout)."""
@@ -86,16 +88,7 @@ def _override_deflation_settings(pairs):
 
     simulate_module = importlib.import_module("shellinfer.solver.simulate")  # the package exports simulate()
 
-    def value(text):
-        if "," in text:
-            return tuple(value(t) for t in text.split(",") if t)
-        if text.lower() in ("true", "false"):
-            return text.lower() == "true"
-        return int(text) if text.lstrip("-").isdigit() else float(text)
-
-    overrides = {name: value(text) for name, text in (p.split("=", 1) for p in pairs)}
-    newton = {name[len("newton."):]: v for name, v in overrides.items() if name.startswith("newton.")}
-    deflation = {name: v for name, v in overrides.items() if not name.startswith("newton.")}
+    deflation, newton = split_overrides(pairs)
     base = simulate_module.DeflationSettings
 
     def settings(**kw):

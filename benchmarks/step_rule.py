@@ -29,25 +29,7 @@ from shellinfer.solver.material import Material
 from shellinfer.solver.model import build_model
 from shellinfer.solver.newton import NewtonSettings
 
-
-def _value(text: str):
-    """An override's value: true/false, an int, a float, or a comma-separated tuple of those."""
-    if "," in text:
-        return tuple(_value(t) for t in text.split(",") if t)
-    if text.lower() in ("true", "false"):
-        return text.lower() == "true"
-    return int(text) if text.lstrip("-").isdigit() else float(text)
-
-
-def _overrides(pairs) -> tuple[dict, dict]:
-    """--set NAME=VALUE pairs as (DeflationSettings, NewtonSettings) field overrides."""
-    deflation, newton = {}, {}
-    for name, text in (p.split("=", 1) for p in pairs):
-        if name.startswith("newton."):
-            newton[name[len("newton."):]] = _value(text)
-        else:
-            deflation[name] = _value(text)
-    return deflation, newton
+from overrides import split_overrides
 
 
 def main(argv=None):
@@ -59,7 +41,7 @@ def main(argv=None):
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
                     help="DeflationSettings fields, or NewtonSettings fields as newton.NAME, to override")
     args = ap.parse_args(argv)
-    set_deflation, set_newton = _overrides(args.set)
+    set_deflation, set_newton = split_overrides(args.set)
     c = load_checkpoint(args.checkpoint)
     fp = c.fingerprint
     model = build_model(Material(fp["fvk"], fp["poisson"]), fp["vertices"], fp["bending"])

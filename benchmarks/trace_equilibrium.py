@@ -37,6 +37,8 @@ from shellinfer.solver.model import build_model
 from shellinfer.solver.newton import NewtonSettings, NewtonSolver, find_equilibrium, tangent_predictor
 from shellinfer.solver.state import restore_solver
 
+from overrides import parse_value
+
 
 class TracingSolver(NewtonSolver):
     """NewtonSolver that records each stationarity evaluation and each damped step (with
@@ -95,13 +97,6 @@ class TracingSolver(NewtonSolver):
         return x_new, trust_new, ok
 
 
-def _value(text: str):
-    """A NewtonSettings override's value: true/false, an int or a float."""
-    if text.lower() in ("true", "false"):
-        return text.lower() == "true"
-    return int(text) if text.lstrip("-").isdigit() else float(text)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("checkpoint")
@@ -123,7 +118,7 @@ def main(argv=None):
     axis = np.asarray(ob.axis, float)
     polar = np.arccos(np.clip(model.geometry.x0 @ axis, -1.0, 1.0))
     newton = NewtonSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in fp["settings"]["newton"].items()})
-    newton = replace(newton, **{k: _value(v) for k, v in (a.split("=", 1) for a in args.set)})
+    newton = replace(newton, **{k: parse_value(v) for k, v in (a.split("=", 1) for a in args.set)})
     solver = TracingSolver(model, newton, polar, model_check=args.model)
     v0 = model.volume0
     v_last = v0 * (1.0 - c.dvs[-1])
