@@ -660,10 +660,13 @@ def starts_table(max_level: int, fvk: float = FVK) -> str:
     return "\n".join(rows)
 
 
-def _level_command(level: int, series: Series, max_vertices: int, budget: float, retry: bool) -> list[str]:
-    """The command line of one level's own process (``retry``: continue its stored iterate)."""
-    return ([sys.executable, __file__, "--level", str(level), "--max-vertices", str(max_vertices), "--budget",
-             repr(budget)] + (["--retry", str(level)] if retry else []) + series.args())
+def _level_command(level: int, series: Series, max_vertices: int, timeout: float, budget: float,
+                   retry: bool) -> list[str]:
+    """The command line of one level's own process (``retry``: continue its stored iterate); it gets
+    the timeout as well, against which it checks the budget."""
+    return ([sys.executable, __file__, "--level", str(level), "--max-vertices", str(max_vertices),
+             "--level-timeout", repr(timeout), "--budget", repr(budget)]
+            + (["--retry", str(level)] if retry else []) + series.args())
 
 
 def run_levels(levels: int, series: Series, max_vertices: int, timeout: float, budget: float):
@@ -681,7 +684,7 @@ def run_levels(levels: int, series: Series, max_vertices: int, timeout: float, b
         if meta is not None and not again:
             return  # did not fit, or no equilibrium: the series stops there
         try:
-            rc = subprocess.run(_level_command(level, series, max_vertices, budget, again), timeout=timeout).returncode
+            rc = subprocess.run(_level_command(level, series, max_vertices, timeout, budget, again), timeout=timeout).returncode
         except subprocess.TimeoutExpired:
             if not again:  # a continued level keeps its stored iterate
                 _write_json(_paths(level, series)[1], dict(level=level, finished=False, timeout_s=timeout,
@@ -740,7 +743,7 @@ def main():
         run_level(args.level, args.max_vertices, series, retry=args.retry is not None, budget_s=args.budget)
         return
     if args.retry is not None:
-        cmd = _level_command(args.retry, series, args.max_vertices, budget, retry=True)
+        cmd = _level_command(args.retry, series, args.max_vertices, args.level_timeout, budget, retry=True)
         try:
             rc = subprocess.run(cmd, timeout=args.level_timeout).returncode
         except subprocess.TimeoutExpired:
