@@ -39,6 +39,16 @@ def _kasa(x, y):
 # The W corners of a deep polygonal state push the crest to 1.05-1.09 R and the silhouette's W-fold harmonic
 # to 1-5 % of R (solver shells, docs/image.md): a larger outline harmonic is a fit that failed, not a shape.
 OUTLINE_MODULATION_BOUND = 0.1
+# Fewest edge points a circle is fitted to (three determine one; eight leave its residual scatter,
+# hence its covariance and outlier cut, estimated from five degrees of freedom).
+CIRCLE_POINTS_MIN = 8
+# Outlier cut of the circle fits, in robust sigmas (1.4826 MAD) of the edge points' scatter: Tukey's
+# usual 3, beyond which a Gaussian scatter leaves 0.3 % of points.
+OUTLIER_SIGMAS = 3.0
+# Floors of that cut in pixels: the residual scatter of a perfect synthetic circle is ~0 (fit_circle),
+# and the edge points' noise from neighbouring rays is at least sub-pixel quantisation (fit_silhouette).
+RESIDUAL_FLOOR_PX = 0.05
+EDGE_NOISE_FLOOR_PX = 0.5
 
 
 def outline_modulation(x, y, fit: CircleFit, *, kmax: int = 12, corr_len: float = 1.0,
@@ -82,11 +92,11 @@ def fit_circle(x, y, *, corr_len: float = 1.0, n_iter: int = 6) -> CircleFit | N
     Start from the algebraic fit, then Gauss-Newton; points beyond 3 robust sigmas (1.4826 MAD) are
     dropped and the fit repeated. The covariance is s^2 (J^T J)^-1 from the residual scatter s, inflated by
     sqrt(corr_len) because neighbouring edge points (closer than the blur) are not independent.
-    Returns None when fewer than 8 points survive.
+    Returns None when fewer than CIRCLE_POINTS_MIN points survive.
     """
     x = np.asarray(x, float)
     y = np.asarray(y, float)
-    if len(x) < 8:
+    if len(x) < CIRCLE_POINTS_MIN:
         return None
     keep = np.ones(len(x), bool)
     cx, cy, r = _kasa(x, y)
@@ -104,8 +114,8 @@ def fit_circle(x, y, *, corr_len: float = 1.0, n_iter: int = 6) -> CircleFit | N
                 break
         res_all = np.hypot(x - cx, y - cy) - r
         sig = 1.4826 * np.median(np.abs(res_all[keep] - np.median(res_all[keep])))
-        new = np.abs(res_all) <= max(3.0 * sig, 0.05)
-        if new.sum() < 8:
+        new = np.abs(res_all) <= max(OUTLIER_SIGMAS * sig, RESIDUAL_FLOOR_PX)
+        if new.sum() < CIRCLE_POINTS_MIN:
             return None
         if np.array_equal(new, keep):
             break
@@ -139,11 +149,14 @@ def _in_annulus(c, phi, x0, y0, r_lo, r_hi):
 
 
 SILHOUETTE_SECTORS = 12  # azimuth sectors whose triples seed fit_silhouette's candidate circles
+# Fewest points in a triple of sectors whose circle is scored (two per sector: a circle through the
+# triple, not through three isolated points).
+TRIPLE_POINTS_MIN = 6
 
 
 def _best_sector_circle(x, y, phi, tol):
     """Of the algebraic (Kasa) circles through the points of each triple of azimuth sectors, the one with
-    the most points within ``tol`` of it (the larger on ties); None if no triple has 6 points. The normal
+    the most points within ``tol`` of it (the larger on ties); None if no triple has TRIPLE_POINTS_MIN points. The normal
     equations of a union are the sums of its sectors' (all triples solved in one batch)."""
     sector = np.minimum((np.mod(phi, 2 * np.pi) / (2 * np.pi) * SILHOUETTE_SECTORS).astype(int),
                         SILHOUETTE_SECTORS - 1)
@@ -156,7 +169,7 @@ def _best_sector_circle(x, y, phi, tol):
     np.add.at(M, sector, A[:, :, None] * A[:, None, :])
     np.add.at(v, sector, A * b[:, None])
     n = np.bincount(sector, minlength=SILHOUETTE_SECTORS)
-    tri = np.array([t for t in combinations(range(SILHOUETTE_SECTORS), 3) if n[list(t)].sum() >= 6])
+    tri = np.array([t for t in combinations(range(SILHOUETTE_SECTORS), 3) if n[list(t)].sum() >= TRIPLE_POINTS_MIN])
     if len(tri) == 0:
         return None
     Mt, vt = M[tri].sum(axis=1), v[tri].sum(axis=1)
@@ -190,14 +203,14 @@ def fit_silhouette(x, y, phi, *, corr_len: float = 1.0, searched=None) -> Circle
     if first is None or len(x) < 4 * SILHOUETTE_SECTORS:
         return first
     d = np.hypot(x - first.x, y - first.y)[np.argsort(phi)]
-    # 3 sigmas of the edge points' noise (neighbouring rays' radius differences), at least half a pixel.
-    tol = max(3.0 * 1.4826 * np.median(np.abs(np.diff(d))) / np.sqrt(2.0), 0.5)
+    # OUTLIER_SIGMAS of the edge points' noise (neighbouring rays' radius differences), at least half a pixel.
+    tol = max(OUTLIER_SIGMAS * 1.4826 * np.median(np.abs(np.diff(d))) / np.sqrt(2.0), EDGE_NOISE_FLOOR_PX)
     best = _best_sector_circle(x, y, phi, tol)
     if best is None:
         return first
     res = np.hypot(x - best[0], y - best[1]) - best[2]
     inner = res < -OUTLINE_MODULATION_BOUND * best[2]
-    if not inner.any() or np.any(res > OUTLINE_MODULATION_BOUND * best[2]) or (~inner).sum() < 8:
+    if not inner.any() or np.any(res > OUTLINE_MODULATION_BOUND * best[2]) or (~inner).sum() < CIRCLE_POINTS_MIN:
         return first
     rest = fit_circle(x[~inner], y[~inner], corr_len=corr_len)
     if rest is None or (searched is not None and not _in_annulus(rest, phi, *searched)):

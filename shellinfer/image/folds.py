@@ -48,6 +48,9 @@ CORNER_POINTS_MIN = 240
 # second differences, is that of independent points only across blocks this long (4 degrees; a 15-gon's
 # side is 24), and a median ignores a few points located on a neighbouring feature.
 CORNER_BLOCK = 8
+# Fewest blocks a rim's corners are counted over: below 8 (45 deg a block) even W = 3's three corners and
+# three sides have fewer than three blocks each, and a maximum is not told from a sample's noise.
+CORNER_BLOCKS_MIN = 8
 
 
 @dataclass(frozen=True)
@@ -172,7 +175,7 @@ def rim_corners(rim: RimFit, noise_px: float) -> RimCorners | None:
     location error (half a radial bin), the noise floor of the count."""
     ok = np.isfinite(rim.r_px) & (rim.r_px > 0)
     n = len(rim.phi) // CORNER_BLOCK * CORNER_BLOCK
-    if ok.sum() < CORNER_POINTS_MIN or n < 8 * CORNER_BLOCK or rim.clipped_fraction > CLIPPED_MIN:
+    if ok.sum() < CORNER_POINTS_MIN or n < CORNER_BLOCKS_MIN * CORNER_BLOCK or rim.clipped_fraction > CLIPPED_MIN:
         return None
     # Blocks of CORNER_BLOCK azimuths: the median radius of the located points at their mean azimuth,
     # kept where at least half the block is located.
@@ -180,7 +183,7 @@ def rim_corners(rim: RimFit, noise_px: float) -> RimCorners | None:
     r = np.where(ok, rim.r_px[:n].reshape(ok.shape), np.nan)
     phi = np.where(ok, rim.phi[:n].reshape(ok.shape), np.nan)
     keep = ok.sum(axis=1) >= CORNER_BLOCK // 2
-    if keep.sum() < 8:
+    if keep.sum() < CORNER_BLOCKS_MIN:
         return None
     return count_rim_corners(np.nanmean(phi[keep], axis=1), np.nanmedian(r[keep], axis=1), noise_floor=noise_px)
 
@@ -191,7 +194,7 @@ def band_corners(rim: RimFit, noise_px: float) -> RimCorners | None:
     the silhouette beyond the search, so each corner is a plateau at the limit, still one maximum of r
     between two sagging sides (a bound from below, as rim_corners keeps the few of an uncensored rim)."""
     n = len(rim.phi) // CORNER_BLOCK * CORNER_BLOCK
-    if n < 8 * CORNER_BLOCK or not np.isfinite(rim.r_px[:n]).all():
+    if n < CORNER_BLOCKS_MIN * CORNER_BLOCK or not np.isfinite(rim.r_px[:n]).all():
         return None
     r = np.median(rim.r_px[:n].reshape(-1, CORNER_BLOCK), axis=1)
     phi = rim.phi[:n].reshape(-1, CORNER_BLOCK).mean(axis=1)

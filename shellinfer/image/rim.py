@@ -34,6 +34,10 @@ RIM_SEARCH_LO = 0.3  # inner end of the rim search, units of R
 FOURIER_ORDER = 48
 RADIAL_BINS = 256  # radial bin of the polar maps: R / RADIAL_BINS, at least one pixel
 CLIPPED_MIN = 0.05  # fraction of azimuths at the search limit above which the rim radius is censored
+# A path in a map's last OUTER_LIMIT_BINS radial bins is at the outer search limit (a crest beyond the
+# limit leaves its slope's maximum a bin or two inside it), in its first INNER_LIMIT_BINS at the inner one.
+OUTER_LIMIT_BINS = 3
+INNER_LIMIT_BINS = 2
 
 
 def radial_bin(R: float) -> float:
@@ -450,17 +454,17 @@ def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.
         # generator, so the other capsules' nulls are those of the crest search alone.
         Zw, Sw = detection_map(-pol)
         res = _path_search(Zw, Sw, kmax, rng.spawn(1)[0])
-        pinned = np.mean(res[0] <= 1) + np.mean(res[0] >= n_r - 3)
+        pinned = np.mean(res[0] < INNER_LIMIT_BINS) + np.mean(res[0] >= n_r - OUTER_LIMIT_BINS)
         log.debug("wall path score %.2f null %.2f prominence %.2f null %.2f pinned %.2f", *res[1:], pinned)
         if _coherent(*res[1:]) and pinned <= 0.5:
             Z, S = Zw, Sw
             path, score, null, prominence, null_prom = res
             coherent, wall = True, True
     ia = np.arange(len(phi))
-    at_inner = float(np.mean(path <= 1))
+    at_inner = float(np.mean(path < INNER_LIMIT_BINS))
     # Azimuths where the path sits at the outer search limit: the rim may lie beyond it, in the
     # outline band, where it cannot be told from the outline's own edge (deep depressions).
-    outer = path >= n_r - 3
+    outer = path >= n_r - OUTER_LIMIT_BINS
     at_outer = float(np.mean(outer))
     at_edge = at_inner + at_outer
     log.debug("rim path score %.2f null %.2f prominence %.2f null %.2f wall %s", score, null, prominence, null_prom,
@@ -564,7 +568,7 @@ def find_band_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.ra
     log.debug("band path score %.2f null %.2f prominence %.2f null %.2f", score, null, prominence, null_prom)
     if not _coherent(score, null, prominence, null_prom):
         return replace(none, reason="no rim in the outline band", score=score, null_score=null, coverage=1.0)
-    outer = path >= n_r - 2
+    outer = path >= n_r - OUTER_LIMIT_BINS
     # Sub-bin: the parabola through the map's three values about the path (the bins quantise a side's sag,
     # 2-5 % of R, into a few steps, which the corner count would read as noise).
     i, j = np.arange(len(phi)), np.clip(path, 1, n_r - 2)
