@@ -33,10 +33,6 @@ class WallBudget:
     deadline: float
     clock: Callable[[], float] = time.perf_counter
 
-    @classmethod
-    def seconds_from_now(cls, seconds: float, clock: Callable[[], float] = time.perf_counter) -> "WallBudget":
-        return cls(clock() + seconds, clock)
-
     def passed(self) -> bool:
         return self.clock() > self.deadline
 
