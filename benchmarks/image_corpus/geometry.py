@@ -162,7 +162,11 @@ def align_mesh(vertices, faces, rest_vertices, source=""):
     v = np.asarray(vertices, float)
     f = np.asarray(faces, np.int64)
     x0 = np.asarray(rest_vertices, float)
-    rest_dir = x0 - x0.mean(0)
+    # The rest surface's area centroid (a locally refined mesh crowds its vertices into the dimple:
+    # their plain mean is pulled towards it and every rest direction tilts).
+    tri = x0[f]
+    areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    rest_dir = x0 - (areas[:, None] * tri.mean(1)).sum(0) / areas.sum()
     rest_dir /= np.linalg.norm(rest_dir, axis=1, keepdims=True)
     inward = np.clip(-((v - x0) * rest_dir).sum(1), 0, None)
     material_axis = _unit((rest_dir * inward[:, None]).sum(0))
