@@ -137,7 +137,7 @@ def _record(model: ShellModel, k: int, dv: float, eq, event: str, wall_seconds: 
         energy_koiter=et["koiter"], energy_total=et["total"], state=ob.state, folds=ob.folds,
         folds_candidate=ob.folds_candidate, fold_snr=ob.fold_snr, rim_convexity=ob.rim_convexity,
         n_dimples=ob.n_dimples, rim_radius_over_r=ob.rim_radius_over_r, rim_angle_rad=ob.rim_angle_rad,
-        folds_sd=ob.folds_sd, p_polygonal=ob.p_polygonal,
+        folds_sd=ob.folds_sd, p_polygonal=ob.p_polygonal, ridge_width_over_r=ob.ridge_width_over_r,
         depth_over_r=ob.depth_over_r, stable=eq.stable, newton_iterations=eq.iterations,
         escapes=eq.escapes, residual=eq.residual, hold_force=eq.hold_force,
         pin_reaction=eq.pin_reaction, converged=eq.converged, wall_seconds=wall_seconds,

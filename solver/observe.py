@@ -40,6 +40,8 @@ from .energy.volume import volume as enclosed_volume
 from .mesh import axis_frame, barycentric_vertex_areas, connectivity, face_areas, folded_edge_count, hinge_angles
 from .rim_corners import RimCorners, count_rim_corners
 
+NAN = float("nan")
+
 #: Levels (times 1/R) of the vertex mean curvature whose level sets outline the depression: between
 #: the inverted cap (-2/R, in the convention where the sphere has +2/R) and its boundary with the rim.
 CURVATURE_LEVELS = (-1.0, -0.5, 0.0)
@@ -55,6 +57,15 @@ EDGE_NOISE = 2.0
 #: fvk 6.06e4, 2,562-vertex states at dV/V 0.6 (docs/observe.md): k = 1 reads a clear hexagon W = 3,
 #: k = 0 a clear square W = 6; k = 1/2 reads both right, and the run's states at 0.15-0.43 W 6.
 PROJECTION_EXPONENT = 0.5
+#: The rim ridge's width (ridge_width) is measured over faces within this polar angle of the rim
+#: (rad): wider than the ridge of the thickest shell tabled (fvk 1e3: sqrt(d/R) = 0.33, so an rms
+#: half-width of ~0.1-0.15) and narrower than the distance to the dimple's bottom at dV/V >= 0.05.
+RIDGE_WINDOW = 0.35
+#: Azimuth sectors of the ridge measurement; the width is their median (the s-cones' folds, which
+#: carry convex curvature into the cap, spoil a few sectors, not the median).
+RIDGE_SECTORS = 36
+#: Fewest convex faces a sector must have to give a width (a mesh edge across the ridge is no profile).
+RIDGE_FACES_MIN = 6
 
 
 @dataclass(frozen=True)
@@ -73,6 +84,7 @@ class ShapeObservation:
     folds_sd: float = 0.0           # sd of W given polygonal (rim_corners: from the corners' evidence)
     p_polygonal: float = 0.0        # P(the rim has >= 3 visible corners: a polygon)
     corner_azimuths: tuple = ()     # azimuths of the s-cones about the axis frame (mesh.axis_frame), rad
+    ridge_width_over_r: float = float("nan")  # rms width of the rim ridge's excess curvature (ridge_width)
 
 
 def vertex_areas(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -223,10 +235,53 @@ def observe_shape(x: np.ndarray, faces: np.ndarray, edges: np.ndarray, *, d_over
         return ShapeObservation(state, n_dimples, 0, 0, 0.0, 0.0, r_rim / R, theta, depth, tuple(axis), R)
     rc = count_rim_corners(outline[0], outline[1], noise_floor=outline[2])
     state = "multi" if n_dimples > 1 else ("polygonal" if rc.folds else "axisymmetric")
+    width = NAN if face_curvature is None else ridge_width(x, faces, face_curvature, c, R, (axis, e1, e2),
+                                                           phi_bin, th_bin)
     return ShapeObservation(
         state, n_dimples, rc.folds, rc.folds_candidate, _corner_snr(rc),
         _rim_convexity(rho_bin, z_bin, rc.folds_candidate), r_rim / R, theta, depth, tuple(axis), R,
-        folds_sd=rc.folds_sd, p_polygonal=rc.p_polygonal, corner_azimuths=rc.corner_azimuths)
+        folds_sd=rc.folds_sd, p_polygonal=rc.p_polygonal, corner_azimuths=rc.corner_azimuths,
+        ridge_width_over_r=width)
+
+
+def ridge_width(x: np.ndarray, faces: np.ndarray, face_curvature: np.ndarray, c: np.ndarray, R: float,
+                frame: tuple, phi_bin: np.ndarray, th_bin: np.ndarray) -> float:
+    """The rim ridge's width, R-relative: the rms spread, across the rim, of the curvature in excess
+    of the sphere's (the ridge turns the surface from the sphere onto the inverted cap; Pogorelov's
+    ridge has the width sqrt(d R) up to a factor, Quilliet 2012 sec. 2). Per azimuth sector, the
+    faces within RIDGE_WINDOW of the rim's polar angle theta_rim(phi) (the rim curve ``phi_bin``,
+    ``th_bin``) are weighted by area x max(c R - 2, 0) (c: face curvature, 2/R on the sphere,
+    negative on the cap) and the weighted sd of their offsets across the rim taken; the width is the
+    sectors' median. NaN where fewer than half the sectors have RIDGE_FACES_MIN convex faces. An
+    unresolved ridge (one or two edges across) reads about the mesh's edge length: compare with it."""
+    axis, e1, e2 = frame
+    q = x[faces].mean(1) - c
+    f_phi = np.arctan2(q @ e2, q @ e1)
+    f_th = np.arctan2(np.hypot(q @ e1, q @ e2), q @ axis)
+    order = np.argsort(phi_bin)
+    ph, th = phi_bin[order], th_bin[order]
+    rim_th = np.interp(f_phi, ph, th, period=2 * np.pi)
+    # Offsets across the ridge, not along the meridian: where the rim runs obliquely to the azimuth
+    # (a polygon's sides, d theta / d phi != 0) a meridian crosses it at a slant, longer by
+    # sqrt(theta'^2 + sin^2 theta) / sin theta.
+    dph = np.diff(np.concatenate([ph[-1:] - 2 * np.pi, ph, ph[:1] + 2 * np.pi]))
+    slope_mid = np.diff(np.concatenate([th[-1:], th, th[:1]])) / dph
+    slope = 0.5 * (slope_mid[:-1] + slope_mid[1:])
+    f_slope = np.interp(f_phi, ph, slope, period=2 * np.pi)
+    sin_th = np.sin(rim_th)
+    off = (f_th - rim_th) * sin_th / np.sqrt(f_slope**2 + sin_th**2)
+    w = face_areas(x, faces) * np.clip(face_curvature * R - 2.0, 0.0, None)
+    near = (np.abs(off) < RIDGE_WINDOW) & (w > 0)
+    sector = ((f_phi[near] + np.pi) / (2 * np.pi) * RIDGE_SECTORS).astype(int) % RIDGE_SECTORS
+    off, w = off[near], w[near]
+    count = np.bincount(sector, minlength=RIDGE_SECTORS)
+    wsum = np.bincount(sector, weights=w, minlength=RIDGE_SECTORS)
+    mean = np.bincount(sector, weights=w * off, minlength=RIDGE_SECTORS) / np.where(wsum > 0, wsum, 1.0)
+    var = np.bincount(sector, weights=w * (off - mean[sector]) ** 2, minlength=RIDGE_SECTORS)
+    ok = count >= RIDGE_FACES_MIN
+    if ok.sum() < RIDGE_SECTORS / 2:
+        return NAN
+    return float(np.median(np.sqrt(var[ok] / wsum[ok])))
 
 
 def _rim_plane_normal(q: np.ndarray, edges: np.ndarray, region: np.ndarray, wa: np.ndarray) -> np.ndarray:

@@ -52,3 +52,7 @@ class EquilibriumRecord:
     # ``polygonal`` with p_polygonal near 1/2, or W with folds_sd near 1, is a doubtful reading.
     folds_sd: float = float("nan")
     p_polygonal: float = float("nan")
+    # The rim ridge's width over R (observe.ridge_width: the rms spread of the curvature in excess of the
+    # sphere's across the rim; NaN in records written before it and where there is no rim), for the question
+    # which observables carry d/R (its scale is sqrt(d R) for Pogorelov's ridge).
+    ridge_width_over_r: float = float("nan")

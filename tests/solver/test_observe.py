@@ -181,3 +181,25 @@ def test_deep_solver_state_is_not_read_spherical(name, d_over_r, theta):
     ob = observe_shape(x, g.faces, g.edges, d_over_r=d_over_r, face_curvature=c, x_rest=g.x0)
     assert ob.state in ("axisymmetric", "polygonal") and ob.n_dimples == 1
     assert theta[0] < ob.rim_angle_rad < theta[1] and 1.4 < ob.depth_over_r < 1.8
+
+
+@pytest.fixture(scope="module")
+def geom_fine():
+    return build_reference(40962)
+
+
+def test_ridge_width_follows_the_crease_and_converges(geom, geom_fine):
+    """observe.ridge_width on caps mirrored at 1.0 rad whose crease is rounded over w (softplus in z):
+    it grows with w (by 1.6-1.8 per doubling: measured 0.030 -> 0.051 at w 0.04 -> 0.08, less than 2
+    because the excess curvature on the cap's side is cut at zero), and a crease wider than a mesh edge
+    reads the same on 10,242 and 40,962 vertices (1-4 %; 11 % at w 0.02, half an edge of 10,242)."""
+    widths = (0.02, 0.04, 0.08)
+
+    def read(g, w):
+        return _observe(g, _mirrored(g.x0, [0.2, -0.5, 0.8], 1.0, width=w)).ridge_width_over_r
+
+    coarse = np.array([read(geom, w) for w in widths])
+    fine = np.array([read(geom_fine, w) for w in widths])
+    assert np.all(np.isfinite(fine)) and np.all(np.diff(fine) > 0)
+    assert np.all(fine[1:] / fine[:-1] > 1.4)
+    assert np.allclose(coarse[1:], fine[1:], rtol=0.06)
