@@ -1,5 +1,6 @@
 """Checkpoint and resume (solver/checkpoint.py): a resumed deflation continues the same run."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -81,7 +82,7 @@ def test_checkpoint_file_round_trip(uninterrupted, tmp_path):
     assert r.rng_state == c.rng_state and r.dvs == c.dvs and r.step == c.step and r.k == c.k
     assert r.mu_pd == c.mu_pd and r.pending_probes == c.pending_probes and r.resumes == c.resumes
     assert r.elapsed_seconds == c.elapsed_seconds
-    assert r.records == c.records
+    np.testing.assert_equal([dataclasses.astuple(a) for a in r.records], [dataclasses.astuple(a) for a in c.records])  # NaN == NaN
     np.testing.assert_array_equal(r.hold.axis, c.hold.axis)
     np.testing.assert_array_equal(r.hold.targets, c.hold.targets)
     assert r.fingerprint == c.fingerprint and r.counters == c.counters
