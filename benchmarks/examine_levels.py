@@ -9,7 +9,8 @@ side's sphere, casts rays along the axis and counts the crest's radial maxima an
 used here to check the observer's W on locally refined meshes (docs/resolved_w.md). Meshes above
 EXAMINE_SUBDIVIDE_MAX vertices are Loop-subdivided once instead of twice (their edges are already
 shorter than the 2,562-vertex mesh's after two subdivisions). Writes a JSON record (one entry per
-level: both counts, the examiner's tip azimuths, the commit) and prints a markdown table.
+level: both counts, the examiner's tip azimuths, the observer's rim ridge width, the commit) and
+prints a markdown table.
 """
 
 from __future__ import annotations
@@ -50,7 +51,10 @@ def examine(fvk: float, start: int | None, level: int, meshes) -> dict:
     sub = truth.SUBDIVIDE if len(v) <= EXAMINE_SUBDIVIDE_MAX else 1
     c = truth.count_folds(v, f, subdivide=sub)
     return dict(fvk=fvk, start=start, level=level, vertices=len(x), dv_over_v=round(dv, 4),
-                observer_state=ob.state, observer_folds=int(ob.folds), examiner_state=c.state,
+                observer_state=ob.state, observer_folds=int(ob.folds),
+                ridge_width_over_r=round(float(ob.ridge_width_over_r), 5),
+                ridge_width_over_sqrt_dr=round(float(ob.ridge_width_over_r / np.sqrt(Material(fvk, rw.NU).d_over_r)), 4),
+                mean_edge_over_r=round(float(geom.mean_edge_length), 5), examiner_state=c.state,
                 examiner_folds=int(c.folds), examiner_folds_curvature=int(c.folds_curvature),
                 examiner_tips_deg=[round(float(np.degrees(t)), 1) for t in c.tips],
                 examiner_modulation=round(float(c.modulation), 4), subdivisions=sub)
