@@ -376,7 +376,6 @@ def run_level(level: int, max_vertices: int, series: Series = Series(), retry: b
     from shellinfer.solver.deflate import DeflationSettings, _record
     from shellinfer.solver.material import Material
     from shellinfer.solver.refine import RefineSettings
-    from shellinfer.solver.simulate import versions
 
     t0 = time.perf_counter()
     load0 = os.getloadavg()
@@ -386,30 +385,10 @@ def run_level(level: int, max_vertices: int, series: Series = Series(), retry: b
     rng = np.random.default_rng(SEED)
     rs = RefineSettings(max_levels=max(level, 1), max_vertices=max_vertices)
     settings = DeflationSettings(dv_max=DV, seed=SEED, refine=rs)
-    clock = lambda: time.perf_counter() - t0  # noqa: E731
-    meta = dict(level=level, series=series.name, start_folds=series.start,
-                start_amplitude=None if series.start is None else series.amplitude,
-                hold_axis=None if state0.hold_axis is None else [float(v) for v in state0.hold_axis],
-                fvk=series.fvk, poisson=NU, d_over_r=mat.d_over_r, dv_over_v=state0.dv, seed=SEED,
-                bending="koiter", refine=asdict(rs), newton=asdict(settings.newton), versions=versions(),
-                commit=_commit(), deflation_steps=len(state0.records), deflation_wall_seconds=summary["wall_seconds"],
-                budget_seconds=budget_s)
-    meshes = mesh_chain(max(level - 1, 0), series)
+    meta = _level_meta(level, series, state0, summary, mat, settings, budget_s)
     previous = stored(level, series) if retry else None
-    pre_linearisations = 0  # Hessian linearisations before Newton's first iteration
-    if previous is not None and previous.get("finished") and not previous.get("converged"):
-        packed = _load_arrays(level, series).get("marked")
-        marked = None if packed is None else np.unpackbits(packed, count=len(meshes[-1].geometry.faces)).astype(bool)
-        meta.update({k: previous.get(k) for k in ("marked", "max_generation") if k in previous})
-        relax = lambda: _retry_level(mat, level, series, state0, settings, rng, budget)[:3]  # noqa: E731
-    elif retry:
-        raise SystemExit(f"level {level}: no stored unconverged level to retry")
-    elif level == 0:
-        marked = None
-        relax = lambda: _relax_level0(mat, meshes[0], state0, series, settings, rng, budget)  # noqa: E731
-    else:
-        marked, relax = _new_level(level, series, state0, mat, meshes, rs, settings, rng, budget, meta)
-        pre_linearisations = 1  # restore_solver refactorises the predictor at the mapped state
+    marked, relax, pre_linearisations = _relaxation(level, series, state0, mat, settings, rng, budget, meta,
+                                                    previous, retry)
     t1 = time.perf_counter()
     try:
         model, solver, eq = relax()
@@ -419,7 +398,7 @@ def run_level(level: int, max_vertices: int, series: Series = Series(), retry: b
         model = solver.model
         eq = _stopped_equilibrium(model, settings, stopped, stopped.linearisations - pre_linearisations)
     relax_s = time.perf_counter() - t1
-    record = _record(model, state0.k, state0.dv, eq, "", clock())
+    record = _record(model, state0.k, state0.dv, eq, "", time.perf_counter() - t0)
     meta.update(_figures(model, eq, solver, record), relax_seconds=relax_s)
     meta["stop_reason"] = "converged" if eq.converged else "wall budget" if stopped is not None else "newton stopped"
     arrays = dict(x=eq.x)
@@ -438,6 +417,38 @@ def run_level(level: int, max_vertices: int, series: Series = Series(), retry: b
     print(json.dumps({k: meta[k] for k in ("level", "series", "vertices", "energy_total", "folds", "stable",
                                           "stop_reason", "newton_iterations", "total_newton_iterations",
                                           "relax_seconds", "total_relax_seconds", "peak_rss_mb")}))
+
+
+def _level_meta(level, series, state0, summary, mat, settings, budget_s) -> dict:
+    """A level's provenance: series, start, hold, material, settings, versions, commit, budget."""
+    from shellinfer.solver.simulate import versions
+
+    return dict(level=level, series=series.name, start_folds=series.start,
+                start_amplitude=None if series.start is None else series.amplitude,
+                hold_axis=None if state0.hold_axis is None else [float(v) for v in state0.hold_axis],
+                fvk=series.fvk, poisson=NU, d_over_r=mat.d_over_r, dv_over_v=state0.dv, seed=SEED,
+                bending="koiter", refine=asdict(settings.refine), newton=asdict(settings.newton),
+                versions=versions(), commit=_commit(), deflation_steps=len(state0.records),
+                deflation_wall_seconds=summary["wall_seconds"], budget_seconds=budget_s)
+
+
+def _relaxation(level, series, state0, mat, settings, rng, budget, meta, previous, retry):
+    """What a level's attempt relaxes: (the marked faces or None, a callable returning (model, solver,
+    equilibrium), the Hessian linearisations made before Newton's first iteration). A stored
+    unconverged level is continued from its iterate; level 0 is re-solved on the 2,562-vertex mesh;
+    a new level refines the one below."""
+    meshes = mesh_chain(max(level - 1, 0), series)
+    if previous is not None and previous.get("finished") and not previous.get("converged"):
+        packed = _load_arrays(level, series).get("marked")
+        marked = None if packed is None else np.unpackbits(packed, count=len(meshes[-1].geometry.faces)).astype(bool)
+        meta.update({k: previous.get(k) for k in ("marked", "max_generation") if k in previous})
+        return marked, lambda: _retry_level(mat, level, series, state0, settings, rng, budget)[:3], 0
+    if retry:
+        raise SystemExit(f"level {level}: no stored unconverged level to retry")
+    if level == 0:
+        return None, lambda: _relax_level0(mat, meshes[0], state0, series, settings, rng, budget), 0
+    marked, relax = _new_level(level, series, state0, mat, meshes, settings.refine, settings, rng, budget, meta)
+    return marked, relax, 1  # restore_solver refactorises the predictor at the mapped state
 
 
 # -- the free state: the dimple hold released ---------------------------------------------------
