@@ -11,11 +11,13 @@ ratio nu deflated to DeltaV/V:
 All inputs broadcast against each other; the sampler calls ``predict`` once per step for every
 walker at the same time, so everything here is plain vectorised numpy.
 
-Two implementations:
+Three implementations:
 
 - :class:`LawsForward`: the published laws of Quilliet, Eur. Phys. J. E 35, 48 (2012), eqs. (7)-(12)
   and secs. 3-5.
   They need no tables and are the default until the lookup tables ship.
+- :class:`ResolvedForward`: the same laws, but the fold count shellinfer's solver gives on locally
+  refined meshes (docs/resolved_w.md): W independent of d/R, so W carries no thickness information.
 - :class:`TablesForward`: wraps the lookup tables of ``shellinfer.tables`` (issue 4) behind the
   same protocol; :func:`make_forward` returns it for ``--forward tables``.
 
@@ -26,7 +28,7 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -37,6 +39,9 @@ from .errors import InputError, TableError
 # forward model uses them.
 from .laws import (  # noqa: F401 (re-exported)
     FOLDS_WINDOW,
+    RESOLVED_FOLDS,
+    RESOLVED_FOLDS_MEAN,
+    RESOLVED_FVK_RANGE,
     buckle1_volume,
     buckle2_volume,
     d_over_r_from,
@@ -52,7 +57,7 @@ log = logging.getLogger(__name__)
 #: One-line switch: set to "tables" once shellinfer.tables ships a TablesForward (issue 4).
 DEFAULT_FORWARD = "laws"
 
-FORWARD_CHOICES = ("laws", "tables")
+FORWARD_CHOICES = ("laws", "resolved", "tables")
 
 
 @dataclass(frozen=True)
@@ -231,6 +236,43 @@ class LawsForward:
         )
 
 
+@dataclass(frozen=True)
+class ResolvedForward(LawsForward):
+    """The paper's laws with the fold count of shellinfer's solver on locally refined meshes.
+
+    At nu 0.5 and DeltaV/V 0.6 the lowest stable state found on meshes refined at the rim and the
+    s-cones is W = 4 at every gamma of laws.RESOLVED_FOLDS (docs/resolved_w.md), where the paper's
+    W = 0.940 (d/R)^-1/2 gives 6.0 and 8.5. Here W has the mean RESOLVED_FOLDS_MEAN at every d/R, with
+    scatter ``folds_scatter``, widened (as the laws' outside their DeltaV/V window) by W times the
+    distance outside 0.53 <= DeltaV/V <= 0.76 (DeltaV/V is measured, not a parameter): the W
+    likelihood is the same at every (d/R, nu), so the fold count tells nothing of the thickness, which
+    comes from the state (the buckling volumes), the pressure and the prior. Buckling and pressure as
+    LawsForward. Measured for gamma in RESOLVED_FVK_RANGE at nu 0.5 only; assumed elsewhere (a W
+    scatter widened with the distance in gamma would make W spuriously informative: the likelihood
+    of a W near the mean would then prefer the measured range)."""
+
+    name: str = field(default="resolved", init=False)
+    version: str = field(default="resolved-w/1", init=False)
+
+    def predict(self, d_over_r, poisson, dv_over_v) -> ForwardPrediction:
+        pred = super().predict(d_over_r, poisson, dv_over_v)
+        v = np.broadcast_to(np.asarray(dv_over_v, dtype=float), pred.valid.shape)
+        lo, hi = self.folds_range
+        vs = np.where(pred.valid, v, 0.5)
+        distance = np.maximum(lo - vs, 0.0) + np.maximum(vs - hi, 0.0)
+        w = np.full(pred.valid.shape, RESOLVED_FOLDS_MEAN)
+        return replace(pred, folds_mean=w, folds_sd=np.sqrt(self.folds_scatter**2 + (w * distance) ** 2))
+
+    def describe(self) -> str:
+        points = "; ".join(f"W {w} at gamma {g:g}, nu {nu:g}, DeltaV/V {dv:g}" for g, nu, dv, w, _ in RESOLVED_FOLDS)
+        lo, hi = RESOLVED_FVK_RANGE
+        return (f"{super().describe()} Except the fold count: shellinfer's solver on locally refined meshes "
+                f"({points}; docs/resolved_w.md) in place of the paper's law: W = {RESOLVED_FOLDS_MEAN:g} at "
+                f"every d/R with sd {self.folds_scatter:g}, widened by W times the distance outside the "
+                f"DeltaV/V window, so that W carries no information on d/R; measured for gamma in "
+                f"[{lo:g}, {hi:g}] at nu 0.5 only, assumed elsewhere.")
+
+
 # --- Lookup tables (issue 4) ------------------------------------------------------------------
 
 
@@ -306,13 +348,15 @@ class TablesForward:
 
 
 def make_forward(name: str | None = None, table_path=None) -> ForwardModel:
-    """The forward model called ``name`` ('laws' or 'tables'; None: :data:`DEFAULT_FORWARD`).
+    """The forward model called ``name`` ('laws', 'resolved' or 'tables'; None: :data:`DEFAULT_FORWARD`).
 
     ``table_path``: a table manifest or folder for 'tables' (None: the shipped table). Raises
     TableError when the tables are asked for but not available, InputError for unknown names."""
     name = name or DEFAULT_FORWARD
     if name == "laws":
         return LawsForward()
+    if name == "resolved":
+        return ResolvedForward()
     if name == "tables":
         try:
             from .tables import load_table  # issue 4

@@ -15,7 +15,7 @@ from .. import __version__
 from ..fileio import atomic_write_bytes
 from ..inference.batch import UNITS as BATCH_UNITS
 from .figures import figure_png_base64
-from .html import (_CSS, CITATION, EMCEE_CITATION, MODEL_STATUS, TABLES_FOLDS_STATUS, UNIT_TEXT, _e, _table, _unit_cell,
+from .html import (_CSS, CITATION, EMCEE_CITATION, FOLDS_STATUS, UNIT_TEXT, _e, _table, _unit_cell,
                    missing_and_caveats, readable_flag)
 from .numbers import estimate, format_number, times_ten
 
@@ -91,10 +91,8 @@ def batch_caveats(batch) -> list[str]:
     out = [readable_flag(f) for f in batch.flags]
     uses_folds = any(o.uses_folds for o in batch.problem.observations)
     name = batch.problem.forward.name
-    if uses_folds and name == "laws":
-        out.append(MODEL_STATUS)
-    if uses_folds and name == "tables":
-        out.append(TABLES_FOLDS_STATUS)
+    if uses_folds and name in FOLDS_STATUS:
+        out.append(FOLDS_STATUS[name])
     if not batch.problem.population_spread:
         out.append("The joint fit assumes that every capsule has the same wall thickness d (one synthesis); "
                    "the consistency check below tests that assumption (--population-spread relaxes it).")

@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import __version__
 from ..conventions import FOLDS_MIN, QUANTILES, UNITS
-from ..laws import FOLDS_WINDOW, RESOLVED_FOLDS, d_over_r_from, folds_deflated
+from ..laws import FOLDS_WINDOW, RESOLVED_FOLDS, RESOLVED_FOLDS_MEAN, d_over_r_from, folds_deflated
 from ..fileio import atomic_write_bytes
 from ..solver.refine import RESOLVED_ENERGY_REL
 from .figures import AXIS_LABELS, corner_figure, figure_png_base64, folds_predictive_figure, poisson_figure, trace_figure
@@ -82,6 +82,16 @@ TABLES_FOLDS_STATUS = (
     "continuum model, and it does not follow the paper's W ∝ (d/R)^(−1/2) (README, \"Limits\"; "
     "docs/solver.md, \"Fold count W\")."
 )
+
+RESOLVED_STATUS = (
+    "The fold count carries no thickness information in this model (forward model 'resolved'): on "
+    f"locally refined meshes shellinfer's solver gives {_resolved_folds_text()}, the same W at every "
+    "thickness checked, so W enters with the same likelihood at every d/R and the thickness comes from the "
+    "state (the buckling volumes), the pressure and the prior (README, \"Limits\"; docs/resolved_w.md)."
+)
+
+#: The caveat on each forward model's fold count, where the fit uses W.
+FOLDS_STATUS = {"laws": MODEL_STATUS, "resolved": RESOLVED_STATUS, "tables": TABLES_FOLDS_STATUS}
 
 IMAGE_METHOD = (
     "with shellinfer's image module: R by a circle fit to the outline, \u0394V/V = (1 \u2212 cos \u03b8)\u00b2 "
@@ -232,10 +242,8 @@ def caveats(post) -> list[str]:
     p = post.problem
     obs = p.observation
     out = [readable_flag(f) for f in post.flags]
-    if p.forward.name == "laws" and obs.uses_folds:
-        out.append(MODEL_STATUS)
-    if p.forward.name == "tables" and obs.uses_folds:
-        out.append(TABLES_FOLDS_STATUS)
+    if obs.uses_folds and p.forward.name in FOLDS_STATUS:
+        out.append(FOLDS_STATUS[p.forward.name])
     if obs.state is None:
         out.append(f"The shape state was not given; it was assumed {obs.effective_state.replace('_', ' ')} "
                    f"from W {'> 0' if obs.folds else '= 0'}.")
@@ -300,9 +308,14 @@ def _data_phrase(obs) -> str:
 def _forward_phrase(post) -> str:
     p = post.problem
     f = p.forward
-    if f.name != "laws":
+    if f.name == "tables":
         return (f"The forward model ('{f.name}', version {f.version}) interpolates lookup tables computed with "
                 f"shellinfer's own 3D solver; the paper, {CITATION}, is the reference for its laws.")
+    if f.name == "resolved":
+        return (f"The forward model ('{f.name}', version {f.version}) uses the published laws of {CITATION} for "
+                f"the two buckling volumes and the pressure, and for the fold count the result of shellinfer's "
+                f"own 3D solver on locally refined meshes ({_resolved_folds_text()}): W = "
+                f"{RESOLVED_FOLDS_MEAN:g} at every d/R, so W does not inform the thickness.")
     lo, hi = getattr(f, "folds_range", FOLDS_WINDOW)
     text = (f"The forward model ('{f.name}', version {f.version}) uses the published laws of {CITATION}: the two "
             f"buckling volumes and the fold count W = 0.94 (d/R)^(\u22121/2), which the paper fitted for "
@@ -514,8 +527,8 @@ def _posterior_table(post) -> str:
 
 def _posterior_section(post) -> str:
     info = post.checks["poisson_information"]
-    nu_note = ("With the published laws W does not depend on \u03bd; only the buckling thresholds do, so \u03bd is at "
-               "best weakly identified by shapes." if post.problem.forward.name == "laws" else "\u03bd is at best weakly identified by shapes.")
+    nu_note = ("In this forward model W does not depend on \u03bd; only the buckling thresholds do, so \u03bd is at "
+               "best weakly identified by shapes." if post.problem.forward.name in ("laws", "resolved") else "\u03bd is at best weakly identified by shapes.")
     return (
         "<h2>Posterior</h2>" + _posterior_table(post)
         + f"<p>How far the data moved \u03bd from its prior: posterior sd / prior sd = {info['sd_ratio']:.2f}, "

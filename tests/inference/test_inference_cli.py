@@ -39,6 +39,28 @@ def test_infer_writes_summary_report_chain(tmp_path, capsys):
     assert rc == 0
 
 
+def test_resolved_forward_leaves_the_thickness_to_the_other_observables(tmp_path):
+    """The same capsule (W 9 at dV/V 0.6, no pressure) through 'laws' and 'resolved': the law pins d/R
+    near 0.94^2 / 81 = 0.011; with the refined-mesh W (the same at every d/R) only the polygonal state
+    bounds it (second buckling below dV/V 0.6), so its 90 % interval is several times wider, and the
+    report says why."""
+    def interval(forward):
+        out = tmp_path / forward
+        rc = main(["infer", "--folds", "9", "--folds-sd", "0.5", "--dv-over-v", "0.6", "--dv-sd", "0.03",
+                   "--seed", "3", "--forward", forward, "--out", str(out)] + FAST)
+        assert rc == 0
+        doc = json.loads((out / "summary.json").read_text())
+        assert doc["forward_model"]["name"] == forward
+        q = doc["parameters"]["d_over_r"]
+        return q["q95"] / q["q05"], q["median"], (out / "report.html").read_text()
+
+    laws_ratio, laws_median, _ = interval("laws")
+    ratio, _, html = interval("resolved")
+    assert laws_median == pytest.approx(0.94**2 / 81, rel=0.3)
+    assert ratio > 3 * laws_ratio
+    assert "carries no thickness information" in html and "forward model 'resolved'" in html
+
+
 @pytest.mark.parametrize(
     "argv",
     [

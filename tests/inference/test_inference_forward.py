@@ -131,3 +131,25 @@ def test_tables_forward_adapter_with_a_table_double():
     assert p.p_spherical[0] + p.p_axisymmetric[0] + p.p_polygonal[0] == pytest.approx(1.0)
     assert p.folds_sd[0] == 0.5  # floored
     assert np.isfinite(p.folds_mean).all()
+
+
+def test_resolved_forward_w_is_the_same_at_every_thickness():
+    """'resolved' (laws.RESOLVED_FOLDS: W 4 on refined meshes at gamma 1.49e4 and 6.06e4): W's mean and
+    sd do not depend on (d/R, nu), so W carries no thickness information; buckling and pressure are the
+    laws'; the scatter is widened outside the DeltaV/V window as the laws' is."""
+    from shellinfer.forward import RESOLVED_FOLDS_MEAN, ResolvedForward
+
+    model = make_forward("resolved")
+    assert isinstance(model, ResolvedForward) and isinstance(model, ForwardModel) and model.name == "resolved"
+    x = np.geomspace(0.006, 0.05, 9)[:, None]
+    nu = np.array([-0.5, 0.0, 0.3, 0.5])[None, :]
+    p, laws = model.predict(x, nu, 0.6), LAWS.predict(x, nu, 0.6)
+    assert p.valid.all() and RESOLVED_FOLDS_MEAN == 4.0
+    assert np.all(p.folds_mean == RESOLVED_FOLDS_MEAN) and np.allclose(p.folds_sd, model.folds_scatter)
+    assert np.ptp(laws.folds_mean) > 5  # the law's W does move over this range
+    for name in ("p_spherical", "p_axisymmetric", "p_polygonal", "pressure_over_landau", "pressure_rel_sd", "valid"):
+        np.testing.assert_array_equal(getattr(p, name), getattr(laws, name))
+    outside = model.predict(0.01, 0.5, np.array([0.6, 0.3]))
+    assert outside.folds_sd[0] == pytest.approx(1.0)
+    assert outside.folds_sd[1] == pytest.approx(np.hypot(1.0, 4.0 * (0.53 - 0.3)))  # W x the distance
+    assert "carries no information on d/R" in model.describe()
