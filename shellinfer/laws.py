@@ -22,7 +22,7 @@ FVK_BUCKLE2_MIN = 4170.0
 #: The fold count of shellinfer's own solver on locally refined meshes (docs/resolved_w.md, "In
 #: short"): (gamma, nu, DeltaV/V, W of the lowest stable state found on the finest level, that
 #: state's relative energy change under its last refinement).
-RESOLVED_FOLDS = ((1.49e4, 0.5, 0.6, 4, 0.0035), (6.06e4, 0.5, 0.6, 4, 0.0155))
+RESOLVED_FOLDS = ((1.49e4, 0.5, 0.6, 4, 0.0035), (6.06e4, 0.5, 0.6, 4, 0.0155), (2e5, 0.5, 0.6, 4, 0.0276))
 #: W of the 'resolved' forward model: the check points' mean (the same W at every gamma measured).
 RESOLVED_FOLDS_MEAN = float(sum(p[3] for p in RESOLVED_FOLDS) / len(RESOLVED_FOLDS))
 #: The gamma range the check points span; outside it the 'resolved' model's W scatter is widened.

@@ -66,7 +66,8 @@ def _resolved_folds_text() -> str:
         status = "" if change < RESOLVED_ENERGY_REL else ": not yet converged"
         return (f"W = {w} at \u03b3 = {format_number(g)}, \u03bd = {nu:g}, \u0394V/V = {dv:g} (the law: {law:.1f}; "
                 f"energy +{100 * change:.2f} % under the last refinement{status})")
-    return " and ".join(phrase(*point) for point in RESOLVED_FOLDS)
+    parts = [phrase(*point) for point in RESOLVED_FOLDS]
+    return "; ".join(parts[:-1]) + ("; and " if len(parts) > 1 else "") + parts[-1]
 
 
 MODEL_STATUS = (

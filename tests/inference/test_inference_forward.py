@@ -134,7 +134,7 @@ def test_tables_forward_adapter_with_a_table_double():
 
 
 def test_resolved_forward_w_is_the_same_at_every_thickness():
-    """'resolved' (laws.RESOLVED_FOLDS: W 4 on refined meshes at gamma 1.49e4 and 6.06e4): W's mean and
+    """'resolved' (laws.RESOLVED_FOLDS: W 4 on refined meshes at gamma 1.49e4, 6.06e4 and 2e5): W's mean and
     sd do not depend on (d/R, nu), so W carries no thickness information; buckling and pressure are the
     laws'; the scatter is widened outside the DeltaV/V window as the laws' is."""
     from shellinfer.forward import RESOLVED_FOLDS_MEAN, ResolvedForward

@@ -125,6 +125,7 @@ def test_model_status_gives_the_resolved_fold_count_against_the_law():
     assert ("W = 4 at \u03b3 = 6.06\u00a0\u00d7\u00a010\u2074, \u03bd = 0.5, \u0394V/V = 0.6 (the law: 8.5; energy "
             "+1.55 % under the last refinement: not yet converged)") in MODEL_STATUS
     assert "(the law: 6.0; energy +0.35 % under the last refinement)" in MODEL_STATUS
+    assert "(the law: 11.5; energy +2.76 % under the last refinement: not yet converged)" in MODEL_STATUS
 
 
 def test_measured_data_are_said_to_be_measured(measured):
