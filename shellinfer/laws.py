@@ -25,8 +25,13 @@ FVK_BUCKLE2_MIN = 4170.0
 RESOLVED_FOLDS = ((1.49e4, 0.5, 0.6, 4, 0.0035), (6.06e4, 0.5, 0.6, 4, 0.0155), (2e5, 0.5, 0.6, 4, 0.0276))
 #: W of the 'resolved' forward model: the check points' mean (the same W at every gamma measured).
 RESOLVED_FOLDS_MEAN = float(sum(p[3] for p in RESOLVED_FOLDS) / len(RESOLVED_FOLDS))
-#: The gamma range the check points span; outside it the 'resolved' model's W scatter is widened.
+#: The gamma range the check points span (the 'resolved' model assumes the same W outside it).
 RESOLVED_FVK_RANGE = (min(p[0] for p in RESOLVED_FOLDS), max(p[0] for p in RESOLVED_FOLDS))
+#: The W(d/R) exponent the check points allow: the same W at each, known to half a fold (an integer
+#: count), over their span of d/R (d/R ~ gamma^-1/2): |b| <= ln((W + 1/2) / (W - 1/2)) / ln(d/R span).
+RESOLVED_FOLDS_EXPONENT_TOLERANCE = float(
+    np.log((RESOLVED_FOLDS_MEAN + 0.5) / (RESOLVED_FOLDS_MEAN - 0.5))
+    / (0.5 * np.log(RESOLVED_FVK_RANGE[1] / RESOLVED_FVK_RANGE[0])))
 
 
 def folds_deflated_stats(folds) -> tuple[float, float]:

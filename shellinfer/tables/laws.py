@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..laws import FOLDS_EXPONENT, FOLDS_PREFACTOR, FOLDS_WINDOW, buckle1_volume, folds_deflated
+from ..laws import (FOLDS_EXPONENT, FOLDS_PREFACTOR, FOLDS_WINDOW, RESOLVED_FOLDS_EXPONENT_TOLERANCE, buckle1_volume,
+                    folds_deflated)
 from .grid import FVK_NO_BUCKLE2
 from .store import atomic_write_bytes, jsonable
 
@@ -37,11 +38,15 @@ PAPER = {
     "pressure_min_prefactor": 0.75, "pressure_min_exponent": 2.5, "pressure_min_nu_exponent": 0.773,
     "pressure_min_d_over_r_min": 0.014,
 }
-#: Acceptance of the shipped table (issue 4).
-CHECKS = {
-    "folds_exponent": (-0.65, -0.35),
-    "folds_prefactor_fixed_exponent": (FOLDS_PREFACTOR * 0.75, FOLDS_PREFACTOR * 1.25),
-    "buckle1_ratio_median": (0.8, 1.2),
+#: Acceptance of the shipped table (issue 4): against the paper's laws, and for W also against the
+#: solver's own fold count on locally refined meshes (issue 23: the same W at every d/R checked,
+#: laws.RESOLVED_FOLDS), which the tables, on uniform meshes, should reproduce.
+CHECKS = {  # check: (the fit it reads, accepted range)
+    "folds_exponent": ("folds_exponent", (-0.65, -0.35)),
+    "folds_exponent_refined": ("folds_exponent",
+                               (-RESOLVED_FOLDS_EXPONENT_TOLERANCE, RESOLVED_FOLDS_EXPONENT_TOLERANCE)),
+    "folds_prefactor_fixed_exponent": ("folds_prefactor_fixed_exponent", (FOLDS_PREFACTOR * 0.75, FOLDS_PREFACTOR * 1.25)),
+    "buckle1_ratio_median": ("buckle1_ratio_median", (0.8, 1.2)),
 }
 
 
@@ -127,8 +132,8 @@ def fit_laws(runs: pd.DataFrame) -> dict:
 
 def _checks(fits: dict) -> dict:
     res = {}
-    for key, (lo, hi) in CHECKS.items():
-        value = fits.get(key)
+    for key, (fit, (lo, hi)) in CHECKS.items():
+        value = fits.get(fit)
         res[key] = {"value": value, "range": [lo, hi], "pass": None if value is None else bool(lo <= value <= hi)}
     return res
 

@@ -1,14 +1,15 @@
 """The shipped lookup table against the paper (issue 4), whenever one is shipped.
 
 These read the real solver runs in ``lookup_tables/`` (no computation): provenance, the first
-buckling law, and the fold law. The fold law is known to fail (the solver's quasi-static path stays
-on W = 4-5 while the paper's W grows as (d/R)^-1/2; lookup_tables/README.md): a strict xfail, so
-that a table which reproduces it turns the test red until the mark is removed.
+buckling law, and the fold law: the table's W stays at 4-5 while the paper's grows as (d/R)^-1/2
+(lookup_tables/README.md), as the solver's fold count on locally refined meshes does (issue 23,
+docs/resolved_w.md): the test states that result.
 """
 
 import numpy as np
 import pytest
 
+from shellinfer.laws import RESOLVED_FOLDS_EXPONENT_TOLERANCE
 from shellinfer.tables import load_table, shipped_tables_dir
 from shellinfer.tables.grid import d_over_r_from_fvk
 from shellinfer.tables.laws import buckle1_theory, fit_laws
@@ -55,12 +56,18 @@ def test_no_second_buckling_below_the_paper_threshold(table):
     assert low.loc[low["fvk"] < 2000, "folds_deflated"].isna().all()
 
 
-@pytest.mark.xfail(strict=True, reason="W_deflated stays at 4-5 (quasi-static path trapped on low-W "
-                                       "branches; lookup_tables/README.md), paper exponent -1/2")
-def test_fold_exponent(table):
+def test_fold_exponent_is_the_refined_models_not_the_papers(table):
+    """The table's W_deflated(d/R) against the solver's own fold count on locally refined meshes (issue
+    23, laws.RESOLVED_FOLDS: W 4 at d/R 0.025, 0.012 and 0.0067): flat within half a fold over that span
+    (fitted exponent -0.017 on the shipped runs), not the paper's (d/R)^-1/2; `tables laws` reports both
+    checks."""
+    from shellinfer.tables.laws import _checks
+
     fits = fit_laws(table.runs)
     assert fits["folds_runs"] >= 3
-    assert -0.65 <= fits["folds_exponent"] <= -0.35
+    assert abs(fits["folds_exponent"]) <= RESOLVED_FOLDS_EXPONENT_TOLERANCE
+    checks = _checks(fits)
+    assert checks["folds_exponent_refined"]["pass"] and not checks["folds_exponent"]["pass"]
 
 
 def test_infer_with_the_shipped_table(table, tmp_path):
