@@ -14,14 +14,14 @@ walker at the same time, so everything here is plain vectorised numpy.
 Three implementations:
 
 - :class:`LawsForward`: the published laws of Quilliet, Eur. Phys. J. E 35, 48 (2012), eqs. (7)-(12)
-  and secs. 3-5.
-  They need no tables and are the default until the lookup tables ship.
-- :class:`ResolvedForward`: the same laws, but the fold count shellinfer's solver gives on locally
-  refined meshes (docs/resolved_w.md): W independent of d/R, so W carries no thickness information.
+  and secs. 3-5. They need no tables.
+- :class:`ResolvedForward` (the default): the same laws, but the fold count shellinfer's solver
+  gives on locally refined meshes (docs/resolved_w.md): W independent of d/R, so W carries no
+  thickness information.
 - :class:`TablesForward`: wraps the lookup tables of ``shellinfer.tables`` (issue 4) behind the
   same protocol; :func:`make_forward` returns it for ``--forward tables``.
 
-To switch the CLI default to the tables once they ship, change :data:`DEFAULT_FORWARD` below.
+The CLI default is :data:`DEFAULT_FORWARD` below.
 """
 
 from __future__ import annotations
@@ -53,9 +53,10 @@ from .laws import (  # noqa: F401 (re-exported)
 
 log = logging.getLogger(__name__)
 
-#: The forward model `shellinfer infer/analyse` use when ``--forward`` is not given.
-#: One-line switch: set to "tables" once shellinfer.tables ships a TablesForward (issue 4).
-DEFAULT_FORWARD = "laws"
+#: The forward model `shellinfer infer/analyse` use when ``--forward`` is not given: the fold count
+#: of the solver on locally refined meshes (issue 23, docs/resolved_w.md: W 4 at every thickness
+#: checked, where the paper's law predicts 6.0-11.5), not the paper's law ('laws' on request).
+DEFAULT_FORWARD = "resolved"
 
 FORWARD_CHOICES = ("laws", "resolved", "tables")
 

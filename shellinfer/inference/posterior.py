@@ -345,8 +345,8 @@ def assemble(problem: Problem, run: ChainRun, prior_theta: np.ndarray, rng, seed
         dv_med = float(np.median(samples["dv_over_v"]))
         if not (folds_range[0] <= dv_med <= folds_range[1]):
             flags.append(
-                f"the W law was fitted for {folds_range[0]} <= dV/V <= {folds_range[1]}; at dV/V ~ {dv_med:.2f} it is "
-                "extrapolated with a widened scatter"
+                f"the W law holds for {folds_range[0]} <= dV/V <= {folds_range[1]} (the paper's window; the "
+                f"refined model's W was computed at 0.6); at dV/V ~ {dv_med:.2f} it is extrapolated with a widened scatter"
             )
     if problem.effective_priors.truncated_poisson:
         flags.append(f"the nu prior was cut to the forward model's domain {list(problem.effective_priors.poisson)}")

@@ -22,7 +22,7 @@ def test_infer_writes_summary_report_chain(tmp_path, capsys):
     for name in ("d_over_r", "thickness_um"):
         assert set(doc["parameters"][name]) >= {"median", "q05", "q16", "q84", "q95", "identified"}
     assert doc["parameters"]["young_pa"] == {"identified": False, "reason": doc["parameters"]["young_pa"]["reason"]}
-    assert doc["seed"] == 3 and doc["forward_model"]["name"] == "laws"
+    assert doc["seed"] == 3 and doc["forward_model"]["name"] == "resolved"  # the default
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") >= 4
     assert "Eur. Phys. J. E 35, 48 (2012)" in html and "Numerical deflation of beach balls" in html

@@ -21,7 +21,7 @@ LAWS = LawsForward()
 
 def test_protocol_and_default():
     assert isinstance(LAWS, ForwardModel)
-    assert make_forward().name == "laws"
+    assert make_forward().name == "resolved"  # the refined model's W (issue 23), not the paper's law
     assert "Eur. Phys. J. E 35, 48 (2012)" in LAWS.describe()
 
 
