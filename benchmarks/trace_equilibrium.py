@@ -37,7 +37,7 @@ from shellinfer.solver.model import build_model
 from shellinfer.solver.newton import NewtonSettings, NewtonSolver, find_equilibrium, tangent_predictor
 from shellinfer.solver.state import restore_solver
 
-from overrides import parse_value
+from overrides import parse_pairs
 
 
 class TracingSolver(NewtonSolver):
@@ -118,7 +118,7 @@ def main(argv=None):
     axis = np.asarray(ob.axis, float)
     polar = np.arccos(np.clip(model.geometry.x0 @ axis, -1.0, 1.0))
     newton = NewtonSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in fp["settings"]["newton"].items()})
-    newton = replace(newton, **{k: parse_value(v) for k, v in (a.split("=", 1) for a in args.set)})
+    newton = replace(newton, **parse_pairs(args.set))
     solver = TracingSolver(model, newton, polar, model_check=args.model)
     v0 = model.volume0
     v_last = v0 * (1.0 - c.dvs[-1])

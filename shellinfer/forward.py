@@ -169,6 +169,11 @@ class LawsForward:
     def domain(self) -> ForwardDomain:
         return ForwardDomain(self.fvk_min, self.fvk_max, self.poisson_min, self.poisson_max, self.dv_over_v_max)
 
+    @property
+    def folds_window(self):
+        """The DeltaV/V range the fold law was fitted over (outside it: extrapolated, scatter widened)."""
+        return self.folds_range
+
     def state_probabilities(self, d_over_r, poisson, dv_over_v):
         """(p_spherical, p_axisymmetric, p_polygonal) through the two smoothed thresholds.
 
@@ -243,35 +248,36 @@ class ResolvedForward(LawsForward):
 
     At nu 0.5 and DeltaV/V 0.6 the lowest stable state found on meshes refined at the rim and the
     s-cones is W = 4 at every gamma of laws.RESOLVED_FOLDS (docs/resolved_w.md), where the paper's
-    W = 0.940 (d/R)^-1/2 gives 6.0 and 8.5. Here W has the mean RESOLVED_FOLDS_MEAN at every d/R, with
-    scatter ``folds_scatter``, widened (as the laws' outside their DeltaV/V window) by W times the
-    distance outside 0.53 <= DeltaV/V <= 0.76 (DeltaV/V is measured, not a parameter): the W
-    likelihood is the same at every (d/R, nu), so the fold count tells nothing of the thickness, which
-    comes from the state (the buckling volumes), the pressure and the prior. Buckling and pressure as
-    LawsForward. Measured for gamma in RESOLVED_FVK_RANGE at nu 0.5 only; assumed elsewhere (a W
-    scatter widened with the distance in gamma would make W spuriously informative: the likelihood
-    of a W near the mean would then prefer the measured range)."""
+    W = 0.940 (d/R)^-1/2 gives 6.0, 8.5 and 11.5. Here W has the mean RESOLVED_FOLDS_MEAN with sd
+    ``folds_scatter`` at every (d/R, nu, DeltaV/V): the W likelihood is one constant, so the fold
+    count tells nothing of the thickness, which comes from the state (the buckling volumes), the
+    pressure and the prior. Not widened with DeltaV/V as the laws' is: the true DeltaV/V is sampled,
+    and a scatter that grew with it would let W pull DeltaV/V, and through the buckling thresholds
+    d/R; the refined deflation at gamma 1.49e4 (docs/resolved_w.md, part (b)) has W 4-5 from
+    DeltaV/V 0.12 and 4 from 0.2 to 0.61. Buckling and pressure as LawsForward. Measured for gamma in
+    RESOLVED_FVK_RANGE at nu 0.5 only; assumed elsewhere (a scatter widened with the distance in gamma
+    would make W spuriously informative the same way)."""
 
     name: str = field(default="resolved", init=False)
-    version: str = field(default="resolved-w/1", init=False)
+    version: str = field(default="resolved-w/2", init=False)
+
+    @property
+    def folds_window(self):
+        """No DeltaV/V window: W is the same at every depth (LawsForward.folds_window)."""
+        return None
 
     def predict(self, d_over_r, poisson, dv_over_v) -> ForwardPrediction:
         pred = super().predict(d_over_r, poisson, dv_over_v)
-        v = np.broadcast_to(np.asarray(dv_over_v, dtype=float), pred.valid.shape)
-        lo, hi = self.folds_range
-        vs = np.where(pred.valid, v, 0.5)
-        distance = np.maximum(lo - vs, 0.0) + np.maximum(vs - hi, 0.0)
-        w = np.full(pred.valid.shape, RESOLVED_FOLDS_MEAN)
-        return replace(pred, folds_mean=w, folds_sd=np.sqrt(self.folds_scatter**2 + (w * distance) ** 2))
+        shape = pred.valid.shape
+        return replace(pred, folds_mean=np.full(shape, RESOLVED_FOLDS_MEAN), folds_sd=np.full(shape, self.folds_scatter))
 
     def describe(self) -> str:
         points = "; ".join(f"W {w} at gamma {g:g}, nu {nu:g}, DeltaV/V {dv:g}" for g, nu, dv, w, _ in RESOLVED_FOLDS)
         lo, hi = RESOLVED_FVK_RANGE
         return (f"{super().describe()} Except the fold count: shellinfer's solver on locally refined meshes "
-                f"({points}; docs/resolved_w.md) in place of the paper's law: W = {RESOLVED_FOLDS_MEAN:g} at "
-                f"every d/R with sd {self.folds_scatter:g}, widened by W times the distance outside the "
-                f"DeltaV/V window, so that W carries no information on d/R; measured for gamma in "
-                f"[{lo:g}, {hi:g}] at nu 0.5 only, assumed elsewhere.")
+                f"({points}; docs/resolved_w.md) in place of the paper's law: W = {RESOLVED_FOLDS_MEAN:g} with "
+                f"sd {self.folds_scatter:g} at every d/R, nu and DeltaV/V, so that W carries no information on "
+                f"d/R; measured for gamma in [{lo:g}, {hi:g}] at nu 0.5, assumed elsewhere.")
 
 
 # --- Lookup tables (issue 4) ------------------------------------------------------------------
@@ -362,6 +368,7 @@ def make_forward(name: str | None = None, table_path=None) -> ForwardModel:
         try:
             from .tables import load_table  # issue 4
         except ImportError as exc:
-            raise TableError(f"the lookup-table forward model is not available ({exc}); use --forward laws") from None
+            raise TableError(f"the lookup-table forward model is not available ({exc}); use --forward {DEFAULT_FORWARD} "
+                             "(the default) or laws") from None
         return TablesForward(load_table(table_path))
     raise InputError(f"unknown forward model {name!r}; choose one of {', '.join(FORWARD_CHOICES)}")

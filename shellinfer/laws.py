@@ -2,7 +2,8 @@
 
 Used alike by the forward solver (``shellinfer.solver``: theory values of a run, W_deflated), the
 tables (``shellinfer.tables``: grid, law fits), the inference (``shellinfer.forward``: the 'laws'
-forward model) and the reports. Vectorised numpy: every function broadcasts its arguments.
+and 'resolved' forward models) and the reports. Beside the paper's laws, the solver's fold count on
+locally refined meshes (RESOLVED_FOLDS: not the paper's W law). Vectorised numpy: every function broadcasts its arguments.
 """
 
 from __future__ import annotations

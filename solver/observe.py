@@ -250,8 +250,8 @@ def ridge_width(x: np.ndarray, faces: np.ndarray, face_curvature: np.ndarray, c:
     of the sphere's (the ridge turns the surface from the sphere onto the inverted cap; Pogorelov's
     ridge has the width sqrt(d R) up to a factor, Quilliet 2012 sec. 2). Per azimuth sector, the
     faces within RIDGE_WINDOW of the rim's polar angle theta_rim(phi) (the rim curve ``phi_bin``,
-    ``th_bin``) are weighted by area x max(c R - 2, 0) (c: face curvature, 2/R on the sphere,
-    negative on the cap) and the weighted sd of their offsets across the rim taken; the width is the
+    ``th_bin``) are weighted by area x max(k R - 2, 0) (k: ``face_curvature``, 2/R on the sphere,
+    negative on the cap; ``c``: the sphere's centre) and the weighted sd of their offsets across the rim taken; the width is the
     sectors' median. NaN where fewer than half the sectors have RIDGE_FACES_MIN convex faces. An
     unresolved ridge (one or two edges across) reads about the mesh's edge length: compare with it."""
     axis, e1, e2 = frame

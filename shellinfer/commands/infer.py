@@ -49,7 +49,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "infer",
         help="posterior of d/R, nu (and Y3D) from a fold count, dV/V, state, pressure",
-        description="Bayesian inversion of one capsule's observations with the paper's laws or the lookup tables.",
+        description="Bayesian inversion of one capsule's observations with the paper's laws (with the refined "
+                    "solver's fold count by default, or the paper's fold law) or the lookup tables.",
     )
     add_inference_arguments(p)
     p.set_defaults(func=run)

@@ -568,7 +568,7 @@ def find_band_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.ra
     log.debug("band path score %.2f null %.2f prominence %.2f null %.2f", score, null, prominence, null_prom)
     if not _coherent(score, null, prominence, null_prom):
         return replace(none, reason="no rim in the outline band", score=score, null_score=null, coverage=1.0)
-    outer = path >= n_r - OUTER_LIMIT_BINS
+    outer = path >= n_r - OUTER_LIMIT_BINS  # the band's bins are BAND_BIN_FRACTION of the main map's
     # Sub-bin: the parabola through the map's three values about the path (the bins quantise a side's sag,
     # 2-5 % of R, into a few steps, which the corner count would read as noise).
     i, j = np.arange(len(phi)), np.clip(path, 1, n_r - 2)

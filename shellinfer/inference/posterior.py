@@ -158,7 +158,24 @@ def load_chain(path, problem: Problem) -> ChainRun:
         raise InputError(f"cannot read chain file {path}: {exc}") from None
     if names != problem.names:
         raise InputError(f"the chain in {path} samples {names}, this problem needs {problem.names}")
+    saved = _saved_forward(path)
+    here = {"name": problem.forward.name, "version": problem.forward.version}
+    if saved is not None and {k: saved.get(k) for k in here} != here:
+        raise InputError(f"the chain in {path} was sampled with forward model '{saved.get('name')}' "
+                         f"({saved.get('version')}), this run uses '{here['name']}' ({here['version']}): "
+                         f"give --forward {saved.get('name')} to continue it")
     return run
+
+
+def _saved_forward(path) -> dict | None:
+    """The forward model (name, version) a saved chain's metadata names; None where it names none."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
+    except (OSError, KeyError, ValueError):
+        return None
+    fm = meta.get("forward_model") if isinstance(meta, dict) else None
+    return fm if isinstance(fm, dict) else None
 
 
 def _json_default(obj):
@@ -340,13 +357,13 @@ def assemble(problem: Problem, run: ChainRun, prior_theta: np.ndarray, rng, seed
         flags.append(f"posterior piles up at the thick-shell edge of the forward model (gamma >= {dom.fvk_min:g}); the shell may be thicker than the model covers")
     if obs.dv_over_v is not None and obs.dv_over_v > dom.dv_over_v_max:
         flags.append(f"dV/V = {obs.dv_over_v:g} is beyond the forward model's range (<= {dom.dv_over_v_max:g}, self-contact)")
-    folds_range = getattr(forward, "folds_range", None)
+    folds_range = getattr(forward, "folds_window", None)
     if obs.uses_folds and folds_range is not None:
         dv_med = float(np.median(samples["dv_over_v"]))
         if not (folds_range[0] <= dv_med <= folds_range[1]):
             flags.append(
-                f"the W law holds for {folds_range[0]} <= dV/V <= {folds_range[1]} (the paper's window; the "
-                f"refined model's W was computed at 0.6); at dV/V ~ {dv_med:.2f} it is extrapolated with a widened scatter"
+                f"the W law was fitted for {folds_range[0]} <= dV/V <= {folds_range[1]}; at dV/V ~ {dv_med:.2f} it is "
+                "extrapolated with a widened scatter"
             )
     if problem.effective_priors.truncated_poisson:
         flags.append(f"the nu prior was cut to the forward model's domain {list(problem.effective_priors.poisson)}")

@@ -336,7 +336,8 @@ def _likelihood_phrase(post) -> str:
     parts = []
     if obs.uses_folds:
         parts.append("the fold count enters as a discretised normal with the model's scatter"
-                     + (f" (sd {scatter:g}, widened outside the law's \u0394V/V window)" if scatter is not None else "")
+                     + ((f" (sd {scatter:g}, widened outside the law's \u0394V/V window)" if getattr(p.forward, "folds_window", None)
+                         else f" (sd {scatter:g})") if scatter is not None else "")
                      + " and the measurement sd in quadrature")
     parts.append(f"the state through the smoothed buckling thresholds with a misclassification rate of "
                  f"{p.likelihood_settings.state_error:g}")
@@ -561,13 +562,21 @@ def predictive_rows(post) -> list[tuple[str, str]]:
     return rows
 
 
+#: What the W predictive check shows: where d/R is fitted to W (the paper's law), and where the model's W
+#: is the same at every d/R ('resolved').
+_PREDICTIVE_FITTED = ("With a single capsule the check is weak: d/R is fitted to this W, so the replicated counts "
+                      "centre on it; it flags a count the model cannot produce at any thickness in its range "
+                      "together with the other data.")
+_PREDICTIVE_FIXED = ("In this forward model W is the same at every thickness, so the replicated counts centre on the "
+                     "model's W whatever the data: the check tells whether the counted W is one the model produces.")
+
+
 def _predictive_section(post) -> str:
     rows = [[_e(k), _e(v)] for k, v in predictive_rows(post)]
     return (
         "<h2>Does the model reproduce the data?</h2>" + _table(rows, ["posterior predictive check", "value"], left=(0, 1))
         + "<p class='small'>Replicated W: one count drawn from the likelihood's scatter for each posterior sample. "
-        "With a single capsule the check is weak: d/R is fitted to this W, so the replicated counts centre on it; it "
-        "flags a count the model cannot produce at any thickness in its range together with the other data.</p>"
+        + (_PREDICTIVE_FITTED if getattr(post.problem.forward, "folds_window", None) else _PREDICTIVE_FIXED) + "</p>"
         + _img(folds_predictive_figure(post), "W posterior predictive")
     )
 

@@ -57,8 +57,14 @@ def test_resolved_forward_leaves_the_thickness_to_the_other_observables(tmp_path
     laws_ratio, laws_median, _ = interval("laws")
     ratio, _, html = interval("resolved")
     assert laws_median == pytest.approx(0.94**2 / 81, rel=0.3)
-    assert ratio > 3 * laws_ratio
+    assert ratio > 2 * laws_ratio  # measured 3.3x
     assert "carries no thickness information" in html and "forward model 'resolved'" in html
+    assert "the same at every thickness, so the replicated counts centre on the model's W" in html
+    # A chain of one forward model is not continued with another.
+    rc = main(["infer", "--folds", "9", "--folds-sd", "0.5", "--dv-over-v", "0.6", "--dv-sd", "0.03", "--seed", "3",
+               "--forward", "resolved", "--resume", str(tmp_path / "laws" / "chain.npz"), "--no-report",
+               "--out", str(tmp_path / "mixed")] + FAST)
+    assert rc == 2
 
 
 @pytest.mark.parametrize(

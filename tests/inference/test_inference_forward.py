@@ -135,21 +135,20 @@ def test_tables_forward_adapter_with_a_table_double():
 
 def test_resolved_forward_w_is_the_same_at_every_thickness():
     """'resolved' (laws.RESOLVED_FOLDS: W 4 on refined meshes at gamma 1.49e4, 6.06e4 and 2e5): W's mean and
-    sd do not depend on (d/R, nu), so W carries no thickness information; buckling and pressure are the
-    laws'; the scatter is widened outside the DeltaV/V window as the laws' is."""
+    sd do not depend on (d/R, nu, DeltaV/V), so W carries no thickness information (not even through the
+    sampled DeltaV/V: no window to widen the scatter outside); buckling and pressure are the laws'."""
     from shellinfer.forward import RESOLVED_FOLDS_MEAN, ResolvedForward
 
     model = make_forward("resolved")
     assert isinstance(model, ResolvedForward) and isinstance(model, ForwardModel) and model.name == "resolved"
-    x = np.geomspace(0.006, 0.05, 9)[:, None]
-    nu = np.array([-0.5, 0.0, 0.3, 0.5])[None, :]
-    p, laws = model.predict(x, nu, 0.6), LAWS.predict(x, nu, 0.6)
+    x = np.geomspace(0.006, 0.05, 9)[:, None, None]
+    nu = np.array([-0.5, 0.0, 0.3, 0.5])[None, :, None]
+    dv = np.array([0.1, 0.3, 0.6, 0.85])[None, None, :]
+    p, laws = model.predict(x, nu, dv), LAWS.predict(x, nu, dv)
     assert p.valid.all() and RESOLVED_FOLDS_MEAN == 4.0
-    assert np.all(p.folds_mean == RESOLVED_FOLDS_MEAN) and np.allclose(p.folds_sd, model.folds_scatter)
-    assert np.ptp(laws.folds_mean) > 5  # the law's W does move over this range
+    assert np.all(p.folds_mean == RESOLVED_FOLDS_MEAN) and np.all(p.folds_sd == model.folds_scatter)
+    assert np.ptp(laws.folds_mean) > 5 and np.ptp(laws.folds_sd) > 1  # the law's W and scatter do move
     for name in ("p_spherical", "p_axisymmetric", "p_polygonal", "pressure_over_landau", "pressure_rel_sd", "valid"):
         np.testing.assert_array_equal(getattr(p, name), getattr(laws, name))
-    outside = model.predict(0.01, 0.5, np.array([0.6, 0.3]))
-    assert outside.folds_sd[0] == pytest.approx(1.0)
-    assert outside.folds_sd[1] == pytest.approx(np.hypot(1.0, 4.0 * (0.53 - 0.3)))  # W x the distance
+    assert model.folds_window is None and LAWS.folds_window == LAWS.folds_range
     assert "carries no information on d/R" in model.describe()
