@@ -32,16 +32,15 @@ import truth  # noqa: E402
 
 #: Largest mesh given the examiner's two Loop subdivisions (above it: one).
 EXAMINE_SUBDIVIDE_MAX = 20000
-STARTS = (None, 3, 4, 5, 6, 7, 8, 9, 10, 12)
 
 
-def examine(fvk: float, start: int | None, level: int, meshes) -> dict:
+def examine(series, level: int, meshes) -> dict:
     """Observer and examiner counts of one stored level (``meshes``: the series' mesh chain)."""
     from shellinfer.solver.deflate import observe
     from shellinfer.solver.material import Material
     from shellinfer.solver.model import model_on
 
-    series = rw.series_of(None, start, rw.START_AMPLITUDE, fvk)
+    fvk = series.fvk
     geom = meshes[level].geometry
     x = rw._load_arrays(level, series)["x"].reshape(-1, 3)
     ob = observe(model_on(Material(fvk, rw.NU), geom), x)
@@ -50,7 +49,7 @@ def examine(fvk: float, start: int | None, level: int, meshes) -> dict:
         v = truth.rim_plane_axis(v, f)
     sub = truth.SUBDIVIDE if len(v) <= EXAMINE_SUBDIVIDE_MAX else 1
     c = truth.count_folds(v, f, subdivide=sub)
-    return dict(fvk=fvk, start=start, level=level, vertices=len(x), dv_over_v=round(dv, 4),
+    return dict(fvk=fvk, start=series.start, level=level, vertices=len(x), dv_over_v=round(dv, 4),
                 observer_state=ob.state, observer_folds=int(ob.folds),
                 ridge_width_over_r=round(float(ob.ridge_width_over_r), 5),
                 ridge_width_over_sqrt_dr=round(float(ob.ridge_width_over_r / np.sqrt(Material(fvk, rw.NU).d_over_r)), 4),
@@ -60,8 +59,8 @@ def examine(fvk: float, start: int | None, level: int, meshes) -> dict:
                 examiner_modulation=round(float(c.modulation), 4), subdivisions=sub)
 
 
-def stored_levels(fvk: float, start: int | None, max_level: int) -> list[int]:
-    series = rw.series_of(None, start, rw.START_AMPLITUDE, fvk)
+def stored_levels(series, max_level: int) -> list[int]:
+    """The converged, stored levels of a series up to ``max_level``."""
     if not series.folder.exists():
         return []
     metas = [(lv, rw.stored(lv, series)) for lv in range(max_level + 1)]
@@ -78,15 +77,15 @@ def main(argv=None):
                             cwd=HERE).stdout.strip()
     rows = []
     for fvk in args.fvk:
-        for start in STARTS:
-            levels = stored_levels(fvk, start, args.levels)
+        for series in [rw.Series(fvk=fvk)] + rw.start_series(fvk):
+            levels = stored_levels(series, args.levels)
             if not levels:
                 continue
-            meshes = rw.mesh_chain(max(levels), rw.series_of(None, start, rw.START_AMPLITUDE, fvk))
+            meshes = rw.mesh_chain(max(levels), series)
             for lv in levels:
-                rows.append(dict(examine(fvk, start, lv, meshes), commit=commit))
+                rows.append(dict(examine(series, lv, meshes), commit=commit))
                 r = rows[-1]
-                print(f"| {fvk:g} | {'deflation' if start is None else start} | {lv} | {r['vertices']} | "
+                print(f"| {fvk:g} | {'deflation' if series.start is None else series.start} | {lv} | {r['vertices']} | "
                       f"{r['observer_state']} {r['observer_folds']} | {r['examiner_state']} {r['examiner_folds']} "
                       f"(turns {r['examiner_folds_curvature']}) |", flush=True)
     from shellinfer.fileio import atomic_write_bytes

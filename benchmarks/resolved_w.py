@@ -110,6 +110,12 @@ class Series:
         return out + ([] if self.start is None else ["--start", str(self.start), "--amplitude", repr(self.amplitude)])
 
 
+def start_series(fvk: float = FVK) -> list[Series]:
+    """Every W start stored at one fvk (its folders start_wW), by W."""
+    folders = sorted(fvk_root(fvk).glob("start_w*"), key=lambda p: int(p.name[len("start_w"):]))
+    return [Series(f.name, int(f.name[len("start_w"):]), fvk=fvk) for f in folders]
+
+
 def series_of(name: str | None, start: int | None, amplitude: float, fvk: float = FVK) -> Series:
     """The series the command line names (a start's default folder start_wW)."""
     if start is not None and start < 3:
@@ -138,14 +144,18 @@ def stored(level: int, series: Series = Series()) -> dict | None:
 def _save(level: int, arrays: dict, meta: dict, series: Series = Series()):
     """The level's npz, then its JSON with the npz's checksum, each written atomically (a kill
     between the two leaves the new npz under the old JSON: ``stored`` then refuses the level)."""
+    npz, js = _paths(level, series)
+    _write_json(js, dict(meta, finished=True, npz=npz.name, npz_sha256=_write_npz(npz, arrays)))
+
+
+def _write_npz(path: Path, arrays: dict) -> str:
+    """``arrays`` as a compressed npz, written atomically; returns its sha256 (for the JSON beside it)."""
     from shellinfer.fileio import atomic_write_bytes
 
-    npz, js = _paths(level, series)
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
-    data = buf.getvalue()
-    atomic_write_bytes(npz, data)
-    _write_json(js, dict(meta, finished=True, npz=npz.name, npz_sha256=hashlib.sha256(data).hexdigest()))
+    atomic_write_bytes(path, buf.getvalue())
+    return hashlib.sha256(buf.getvalue()).hexdigest()
 
 
 def _write_json(path: Path, meta: dict):
@@ -469,7 +479,6 @@ def release_level(level: int, series: Series, budget_s: float):
     from shellinfer.solver.deflate import DeflationSettings, _record
     from shellinfer.solver.material import Material
     from shellinfer.solver.model import model_on
-    from shellinfer.fileio import atomic_write_bytes
     from shellinfer.solver.newton import Continuation, find_equilibrium
 
     t0 = time.perf_counter()
@@ -492,17 +501,15 @@ def release_level(level: int, series: Series, budget_s: float):
     if not eq.converged:
         raise SystemExit(f"resolved_w: level {level}: the free solve did not converge (nothing stored)")
     figures = _figures(model, eq, solver, _record(model, state0.k, state0.dv, eq, "", 0.0))
-    buf = io.BytesIO()
-    np.savez_compressed(buf, x=eq.x)
     npz = series.folder / f"level{level}_free.npz"
-    atomic_write_bytes(npz, buf.getvalue())
+    sha = _write_npz(npz, dict(x=eq.x))
     released = {k: figures[k] for k in RELEASED_FIELDS}
     released.update(moved_edges=float(np.linalg.norm(eq.x - x_held, axis=1).max() / model.geometry.mean_edge_length),
                     held_energy_total=meta["energy_total"], held_hold_force=meta["hold_force"],
                     wall_seconds=time.perf_counter() - t0,
                     peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
                     load_average_start=load0[0], load_average_end=os.getloadavg()[0], commit=_commit(),
-                    npz=npz.name, npz_sha256=hashlib.sha256(buf.getvalue()).hexdigest())
+                    npz=npz.name, npz_sha256=sha)
     _write_json(_paths(level, series)[1], dict(meta, released=released))
     print(json.dumps(dict(level=level, series=series.name, **{k: released[k] for k in (
         "energy_total", "held_energy_total", "folds", "stable", "moved_edges", "newton_iterations", "wall_seconds")})))
@@ -520,10 +527,8 @@ RELEASED_COLUMNS = (("start W", "start_folds", "d"), ("level", "level", "d"), ("
 def released_table(max_level: int, fvk: float = FVK) -> str:
     """Markdown table of every released level at one fvk (the first series, then the starts):
     the held and the free state side by side."""
-    folders = [fvk_root(fvk)] + sorted(fvk_root(fvk).glob("start_w*"), key=lambda p: int(p.name[len("start_w"):]))
     rows = ["| " + " | ".join(c[0] for c in RELEASED_COLUMNS) + " |", "|" + " --- |" * len(RELEASED_COLUMNS)]
-    for f in folders:
-        series = Series(f.name, int(f.name[len("start_w"):]), fvk=fvk) if f.name.startswith("start_w") else Series(fvk=fvk)
+    for series in [Series(fvk=fvk)] + start_series(fvk):
         for lv in range(max_level + 1):
             m = stored(lv, series)
             if m is None or "released" not in m:
@@ -643,10 +648,8 @@ def starts_table(max_level: int, fvk: float = FVK) -> str:
     dE/E against the start's level before and "resolved" (refine.Resolution) against the level
     after; a level whose Newton did not converge has "not converged" (or "stopped (wall budget)":
     to be continued) for its stability and no dE/E."""
-    folders = sorted(fvk_root(fvk).glob("start_w*"), key=lambda p: int(p.name[len("start_w"):]))
     rows = ["| " + " | ".join(c[0] for c in START_COLUMNS) + " |", "|" + " --- |" * len(START_COLUMNS)]
-    for f in folders:
-        series = Series(f.name, int(f.name[len("start_w"):]), fvk=fvk)
+    for series in start_series(fvk):
         metas = [stored(lv, series) for lv in range(max_level + 2)]  # one above, for "resolved"
         prev = None
         for lv in range(max_level + 1):

@@ -214,8 +214,8 @@ def _band_rim(img, fit, rng, base, r_sd, main="no rim in the main search band") 
     cx, cy = fit.x, fit.y
     angles = tuple(float(a % (2 * math.pi)) for a in corners.corner_azimuths)
     r_at = np.interp(angles, rim.phi, rim.r_px, period=2 * math.pi) if angles else np.zeros(0)
-    tips = tuple((cx + r * math.cos(a), cy - r * math.sin(a)) for a, r in zip(angles, r_at))
-    curve = tuple((cx + r * math.cos(a), cy - r * math.sin(a)) for a, r in zip(rim.phi[::2], rim.r_px[::2]))
+    tips = _image_points(cx, cy, angles, r_at)
+    curve = _image_points(cx, cy, rim.phi[::2], rim.r_px[::2])
     why = (f"{main}; a {corners.folds}-cornered rim in the outline band (mean "
            f"{rim.radius_px / fit.r:.2f} R, at the band's outer limit {rim.search_limit_px / fit.r:.3f} R on "
            f"{100 * f:.0f} % of azimuths): rim radius and dV/V censored towards R")
@@ -257,7 +257,7 @@ def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=No
     if cue != "the creases":
         why = f"{note}; {why}"
     cx, cy = fit.x, fit.y
-    tips = tuple((cx + r_rim * math.cos(a), cy - r_rim * math.sin(a)) for a in cc.angles_rad)
+    tips = _image_points(cx, cy, cc.angles_rad, r_rim)
     return CapsuleMeasurement(**base, state="polygonal", error=why, rim_x_px=cx, rim_y_px=cy, rim_radius_px=r_rim,
                               rim_radius_sd_px=r_rim_sd, rim_angle_rad=th, dv_over_v=dv,
                               dv_over_v_sd=dv_sd if math.isfinite(dv_sd) else UNBOUNDED_DV_SD, folds=cc.folds,
@@ -299,9 +299,15 @@ def dv_over_v_angle(theta, theta_sd):
     return (1 - c) ** 2 * (2 + c) / 2, 1.5 * math.sin(theta) ** 3 * theta_sd
 
 
-def _curve_points(curve, cx, cy, phi):
-    r = curve(phi)
+def _image_points(cx, cy, phi, r):
+    """Image points (x, y) at polar angles ``phi`` and radii ``r`` about (cx, cy): y grows downwards."""
+    phi = np.asarray(phi, float)
+    r = np.broadcast_to(np.asarray(r, float), phi.shape)
     return tuple(zip((cx + r * np.cos(phi)).tolist(), (cy - r * np.sin(phi)).tolist()))
+
+
+def _curve_points(curve, cx, cy, phi):
+    return _image_points(cx, cy, phi, curve(phi))
 
 
 def _with_rim(img, fit, rim, base, r_sd, deformed_note) -> CapsuleMeasurement:
@@ -370,7 +376,7 @@ def _tips(fold_rim, ellipse, fit, angles):
     a = np.asarray(angles, float)
     r = fold_rim.curve(a)
     if ellipse is None:
-        return tuple(zip((fit.x + r * np.cos(a)).tolist(), (fit.y - r * np.sin(a)).tolist()))
+        return _image_points(fit.x, fit.y, a, r)
     x, y = ellipse.from_frame(a, r / ellipse.a)
     return tuple(zip(x.tolist(), y.tolist()))
 

@@ -351,6 +351,13 @@ def _polarity(img, cx, cy, R) -> float:
     return float(np.sign(d))
 
 
+def _parabola_offset(a, e, c):
+    """Sub-bin offset, within +-1 bin, of a peak at the middle of three samples (a, e, c) from the
+    parabola through them; 0 where they do not bend down."""
+    den = a - 2 * e + c
+    return np.clip(np.where(den < 0, 0.5 * (a - c) / np.where(den < 0, den, -1), 0.0), -1, 1)
+
+
 def _locate(Pf, path, s, w):
     """Per azimuth, the local-energy peak (energy_map at scale s) within +-w bins of the path, sub-bin
     by a parabola (in bins)."""
@@ -359,10 +366,7 @@ def _locate(Pf, path, s, w):
     E = energy_map(Pf, s)
     win = np.clip(path[:, None] + np.arange(-w, w + 1)[None, :], 1, n_r - 2)
     j = win[i, np.argmax(E[i[:, None], win], axis=1)]
-    a, e, c = E[i, j - 1], E[i, j], E[i, j + 1]
-    den = a - 2 * e + c
-    off = np.where(den < 0, 0.5 * (a - c) / np.where(den < 0, den, -1), 0.0)
-    return j + np.clip(off, -1, 1)
+    return j + _parabola_offset(E[i, j - 1], E[i, j], E[i, j + 1])
 
 
 def _locate_crest(P, path, s, pol):
@@ -385,10 +389,7 @@ def _locate_crest(P, path, s, pol):
     j = win[i, k]
     inner = (k > 0) & (k < 2 * w) & (j > 0) & (j < n_r - 1)
     jj = np.clip(j, 1, n_r - 2)
-    a, e, c = Q[i, jj - 1], Q[i, jj], Q[i, jj + 1]
-    den = a - 2 * e + c
-    off = np.where(den < 0, 0.5 * (a - c) / np.where(den < 0, den, -1), 0.0)
-    return np.where(inner, j + np.clip(off, -1, 1), np.nan)
+    return np.where(inner, j + _parabola_offset(Q[i, jj - 1], Q[i, jj], Q[i, jj + 1]), np.nan)
 
 
 def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.Generator,
@@ -572,10 +573,8 @@ def find_band_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.ra
     # Sub-bin: the parabola through the map's three values about the path (the bins quantise a side's sag,
     # 2-5 % of R, into a few steps, which the corner count would read as noise).
     i, j = np.arange(len(phi)), np.clip(path, 1, n_r - 2)
-    a, e, c = Z[i, j - 1], Z[i, j], Z[i, j + 1]
-    den = a - 2 * e + c
-    off = np.where((den < 0) & (path == j), 0.5 * (a - c) / np.where(den < 0, den, -1.0), 0.0)
-    rr = np.interp(path + np.clip(off, -1.0, 1.0), np.arange(n_r), r)  # the map's own radii (its bins span r_lo..r_hi)
+    off = np.where(path == j, _parabola_offset(Z[i, j - 1], Z[i, j], Z[i, j + 1]), 0.0)
+    rr = np.interp(path + off, np.arange(n_r), r)  # the map's own radii (its bins span r_lo..r_hi)
     return RimFit(True, "", score, null, 1.0, phi, rr, None, cx, cy, float(np.mean(rr)), 0.5 * dr,
                   clipped_fraction=float(np.mean(outer)), search_limit_px=r_hi, at_limit=outer)
 

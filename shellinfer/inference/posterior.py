@@ -154,11 +154,12 @@ def load_chain(path, problem: Problem) -> ChainRun:
         with np.load(path, allow_pickle=False) as z:
             names = tuple(str(n) for n in z["names"])
             run = ChainRun(z["chain"], z["log_prob"], z["acceptance"], np.full(len(names), np.nan), 0.0)
+            meta = str(z["meta"]) if "meta" in z.files else "{}"
     except (OSError, KeyError, ValueError) as exc:
         raise InputError(f"cannot read chain file {path}: {exc}") from None
     if names != problem.names:
         raise InputError(f"the chain in {path} samples {names}, this problem needs {problem.names}")
-    saved = _saved_forward(path)
+    saved = _saved_forward(meta)
     here = {"name": problem.forward.name, "version": problem.forward.version}
     if saved is not None and {k: saved.get(k) for k in here} != here:
         raise InputError(f"the chain in {path} was sampled with forward model '{saved.get('name')}' "
@@ -167,12 +168,11 @@ def load_chain(path, problem: Problem) -> ChainRun:
     return run
 
 
-def _saved_forward(path) -> dict | None:
+def _saved_forward(meta_json: str) -> dict | None:
     """The forward model (name, version) a saved chain's metadata names; None where it names none."""
     try:
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
-    except (OSError, KeyError, ValueError):
+        meta = json.loads(meta_json)
+    except ValueError:
         return None
     fm = meta.get("forward_model") if isinstance(meta, dict) else None
     return fm if isinstance(fm, dict) else None
