@@ -11,6 +11,7 @@ import numpy as np
 from ..conventions import FOLDS_MIN
 from ..errors import MeasurementError
 from .folds import CreaseCount, band_corners, count_creases, count_folds
+from .pattern import PATTERN_HI, count_pattern
 from .io import read_pages
 from .outline import find_candidates, refine_outline
 from .fitting import fit_fourier
@@ -229,13 +230,22 @@ def _band_rim(img, fit, rng, base, r_sd, main="no rim in the main search band") 
 def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=None,
                        outline_k=0) -> CapsuleMeasurement:
     """No rim inside the searched band: a W-fold crease pattern across the disc (folds.count_creases, or
-    ``cc`` when already counted), or else a k-fold outline (``outline_k`` >= 3), makes it a deep polygonal
-    depression with its rim in the band [search limit, R] (rim radius and dV/V censored to that range);
-    otherwise ``state`` (spherical, dV/V 0, or unknown) with the note."""
+    ``cc`` when already counted), else the W-fold pattern band by band (pattern.count_pattern), else a
+    k-fold outline (``outline_k`` >= 3), makes it a polygonal depression whose rim was not traced: rim
+    radius and dV/V censored to [lo, R], lo the search limit (creases, outline) or the inner edge of the
+    annulus inside the outermost one carrying the pattern (the folds end at the rim's corners, and the
+    rim's mean radius lies inside its corners); otherwise ``state``
+    (spherical, dV/V 0, or unknown) with the note."""
     searched = np.isfinite(rim.search_limit_px)
     if cc is None:
         cc = count_creases(img, fit.x, fit.y, fit.r) if searched else None
-    cue = "the creases"
+    cue, lo, pattern_to = "the creases", min(rim.search_limit_px, fit.r), NAN
+    if cc is None and searched:
+        pc = count_pattern(img, fit.x, fit.y, fit.r, hi=min(rim.search_limit_px / fit.r, PATTERN_HI))
+        if pc is not None:
+            cc = CreaseCount(pc.folds, pc.folds_sd, pc.confidence, pc.evidence, pc.angles_rad)
+            cue, pattern_to = "the fold pattern", pc.outer_r
+            lo = min(max(pc.outer_r - 2 * pc.band_width, RIM_SEARCH_LO) * fit.r, lo)
     if cc is None and outline_k >= 3 and searched:
         # An axisymmetric shell keeps a round silhouette: a k-fold outline is the corners' signature (as in
         # _with_rim, with the same sd and confidence).
@@ -246,15 +256,20 @@ def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=No
             return CapsuleMeasurement(**base, state="spherical", rim_angle_rad=0.0, dv_over_v=0.0, folds=0,
                                       folds_sd=NAN, error=note)
         return CapsuleMeasurement(**base, state=state, error=note, rim_clipped_fraction=rim.clipped_fraction)
-    lo = min(rim.search_limit_px, fit.r)
     r_rim, r_rim_sd = 0.5 * (lo + fit.r), 0.5 * (fit.r - lo)
     th, dv, dv_sd = dv_over_v_cap(r_rim, fit.r, r_rim_sd, r_sd)
     seen = "only the dimple's inner wall traced" if rim.found else "no rim"
-    sign = (f"{cc.folds} radial fold creases across the disc" if cue == "the creases"
-            else f"the outline is {cc.folds}-fold")
-    why = (f"{seen} inside {lo / fit.r:.2f} R, but {sign}: a deep depression with its rim between "
-           f"{lo / fit.r:.2f} R and the outline; W from {cue}, rim radius and dV/V censored to that range")
-    if cue != "the creases":
+    if cue == "the creases":
+        sign = f"{cc.folds} radial fold creases across the disc"
+    elif cue == "the fold pattern":
+        sign = f"a {cc.folds}-fold pattern in azimuth out to {pattern_to:.2f} R"
+    else:
+        sign = f"the outline is {cc.folds}-fold"
+    where = (f"a deep depression with its rim between {lo / fit.r:.2f} R and the outline" if cue != "the fold pattern"
+             else f"a depression with its rim not traced, between {lo / fit.r:.2f} R and the outline")
+    why = (f"{seen} inside {min(rim.search_limit_px, fit.r) / fit.r:.2f} R, but {sign}: {where}; W from {cue}, "
+           "rim radius and dV/V censored to that range")
+    if cue not in ("the creases", "the fold pattern"):
         why = f"{note}; {why}"
     cx, cy = fit.x, fit.y
     tips = _image_points(cx, cy, cc.angles_rad, r_rim)
