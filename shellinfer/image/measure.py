@@ -33,6 +33,9 @@ OUTLINE_MODULATION_MAX = 0.01
 # divisor of W, hence the fold sd and the confidence given to such a count.
 OUTLINE_FOLDS_SD = 1.0
 OUTLINE_FOLDS_CONFIDENCE = 0.5
+# Folds between the rim's count and the fold pattern's (pattern.count_pattern) from which the pattern's is
+# taken: one fold is the counts' usual scatter (a rounded corner merged or split).
+PATTERN_DISAGREEMENT = 2
 
 
 def dv_over_v_cap(rim_radius, radius, rim_radius_sd=0.0, radius_sd=0.0):
@@ -364,7 +367,12 @@ def _with_rim(img, fit, rim, base, r_sd, deformed_note) -> CapsuleMeasurement:
     tips = _tips(fold_rim, ellipse, fit, angles)
     if ellipse is not None:
         angles = tuple(float(math.atan2(-(y - rim_y), x - rim_x) % (2 * math.pi)) for x, y in tips)
-    if deformed_note and (fc.state != "polygonal" or fc.by_corners) and fit.modulation_order >= 3:
+    pattern = _pattern_check(img, fit, rim, fc)
+    if pattern is not None:
+        folds, folds_sd, conf, state, angles, why = pattern
+        tips = _image_points(fit.x, fit.y, angles, rim.curve(np.asarray(angles, float)))
+        note = "; ".join(x for x in (note, why) if x)
+    elif deformed_note and (fc.state != "polygonal" or fc.by_corners) and fit.modulation_order >= 3:
         # An axisymmetric shell has a round silhouette face-on: a k-fold outline (k >= 3, >= 1 % of R)
         # is itself the corners' signature (solver shells: k = W on all deep states) when the rim's
         # spectrum failed (the feature found inside such an outline is the dimple's inner wall, whose
@@ -382,6 +390,25 @@ def _with_rim(img, fit, rim, base, r_sd, deformed_note) -> CapsuleMeasurement:
         rim_modulation=modulation, rim_clipped_fraction=rim.clipped_fraction, **tcols,
         rim_curve_px=_curve_points(rim.curve, fit.x, fit.y, np.linspace(0, 2 * np.pi, 361)),
         fold_tips_px=tips)
+
+
+def _pattern_check(img, fit, rim, fc):
+    """The rim's count against the W-fold pattern across the disc (pattern.count_pattern, about the
+    capsule centre, out to the rim search's limit): a polygonal rim whose count is PATTERN_DISAGREEMENT or
+    more folds from the pattern's takes the pattern's (the rim's count is the one an oval, a tilt or a
+    jumpy path confuses: W 3-4 read for rims of 8-12 corners), with the disagreement in the sd.
+    (folds, sd, confidence, state, angles, note) or None when the rim's count stands. A round rim stays
+    round: a solver bowl on a 2,562-vertex icosphere carries its mesh's five-fold facet pattern
+    (tests/image/test_solver_meshes.py)."""
+    if fc.state != "polygonal":
+        return None
+    pc = count_pattern(img, fit.x, fit.y, fit.r, hi=min(rim.search_limit_px / fit.r, PATTERN_HI))
+    if pc is None or abs(pc.folds - fc.folds) < PATTERN_DISAGREEMENT:
+        return None
+    sd = math.sqrt(pc.folds_sd ** 2 + fc.folds_sd ** 2 + (0.5 * (pc.folds - fc.folds)) ** 2)
+    return (pc.folds, sd, 0.5 * pc.confidence, "polygonal", pc.angles_rad,
+            f"the rim's {fc.folds} corners against a {pc.folds}-fold pattern in azimuth across the disc: W from "
+            "the pattern, the disagreement in its sd")
 
 
 def _tips(fold_rim, ellipse, fit, angles):

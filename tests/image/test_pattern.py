@@ -135,3 +135,22 @@ def test_measure_reads_the_faint_rim_polygonal():
             counted += abs(m.folds - 6) <= 1
             assert abs(m.rim_radius_px - 0.7 * R) <= 2 * m.rim_radius_sd_px + 0.05 * R, (m.rim_radius_px, m.error)
     assert counted >= 3
+
+
+def test_rim_count_far_from_the_pattern_takes_the_pattern():
+    # A rim path read as 3 corners on a 9-fold rim (an oval or a jumpy path does this): the pattern's 9,
+    # with the disagreement in the sd; a count one fold off stands.
+    from shellinfer.image.folds import FoldCount
+    from shellinfer.image.measure import _pattern_check
+    from shellinfer.image.rim import RimFit
+
+    img = _polygon_rim(9, 0.7, 12.0, seed=9)
+    fit = type("Fit", (), dict(x=N / 2 + 0.3, y=N / 2 + 0.3, r=R))()
+    rim = RimFit(True, "", 0.0, 0.0, 1.0, np.zeros(0), np.zeros(0), None, search_limit_px=0.92 * R)
+    wrong = FoldCount("polygonal", 3, 0.3, 0.9, (), 20.0, 3, 3, None)
+    folds, sd, conf, state, angles, note = _pattern_check(img, fit, rim, wrong)
+    assert (folds, state) == (9, "polygonal") and sd >= 3.0 and len(angles) == 9 and "pattern" in note
+    near = FoldCount("polygonal", 8, 0.3, 0.9, (), 20.0, 8, 8, None)
+    assert _pattern_check(img, fit, rim, near) is None
+    round_rim = FoldCount("axisymmetric", None, float("nan"), 0.9, (), 0.0, None, None, None)
+    assert _pattern_check(img, fit, rim, round_rim) is None

@@ -37,17 +37,19 @@ def _render(seed, folds=W, band_contrast=18.0):
 def test_wall_band_gives_the_corners():
     # Eight noise seeds at a band contrast of 2.6 noise sd: before the wall trace all eight read
     # `spherical` except one `axisymmetric` (seed 2, a narrow path without its corners); then 6/8 W = 6
-    # from the trace. Where no path stands out, the band's six-fold pattern in azimuth (image/pattern.py)
-    # gives W with the rim censored outside it.
+    # from the trace. The band's six-fold pattern in azimuth (image/pattern.py) gives W where no path
+    # stands out (rim censored outside the pattern) or where a path's count disagrees with it.
     ok = 0
     for seed in range(8):
         (m,) = measure_array(_render(seed))
         assert abs(m.capsule_radius_px - R) < 0.03 * R
         if m.state == "polygonal" and abs(m.folds - W) <= 1:
             ok += 1
-            assert "inner wall" in m.error or "fold pattern" in m.error, m.error
-            # The trace lies inside the crest: the reported range reaches beyond it and the sd says so.
-            assert m.rim_radius_px > RHO_WALL * R and m.rim_radius_sd_px > 0.02 * R
+            if "inner wall" in m.error:
+                # The trace lies inside the crest: the reported range reaches beyond it and the sd says so.
+                assert m.rim_radius_px > RHO_WALL * R and m.rim_radius_sd_px > 0.02 * R
+            else:
+                assert "fold pattern" in m.error, m.error
     assert ok >= 5
 
 
