@@ -151,6 +151,8 @@ def count_pattern(img, cx, cy, R, lo: float = RIM_SEARCH_LO, hi: float = PATTERN
     """W from the fold pattern in the annuli between ``lo`` R and ``hi`` R about (cx, cy) (module
     docstring); None when no W reaches EVIDENCE_MIN over BANDS_MIN annuli or the disc is cut."""
     edges = band_edges(R, lo, hi)
+    if len(edges) - 1 < BANDS_MIN or edges[-1] > hi + 1e-9:
+        return None
     F, seen = band_spectra(img, cx, cy, R, edges)
     if seen.sum() < BANDS_MIN:
         return None
