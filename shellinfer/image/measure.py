@@ -33,6 +33,10 @@ OUTLINE_MODULATION_MAX = 0.01
 # divisor of W, hence the fold sd and the confidence given to such a count.
 OUTLINE_FOLDS_SD = 1.0
 OUTLINE_FOLDS_CONFIDENCE = 0.5
+# Smallest folds_sd of a W counted without a traced rim (creases, the fold pattern, the outline): their
+# p(W) saturates (sd ~ 0) at the evidence such patterns give, while on the development corpus the pattern's
+# W is within +-1 of the truth on about 90 % of the capsules it counts (docs/image_validation.md).
+UNTRACED_FOLDS_SD = 1.0
 # Folds between the rim's count and the fold pattern's (pattern.count_pattern) from which the pattern's is
 # taken: one fold is the counts' usual scatter (a rounded corner merged or split).
 PATTERN_DISAGREEMENT = 2
@@ -279,8 +283,8 @@ def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=No
     return CapsuleMeasurement(**base, state="polygonal", error=why, rim_x_px=cx, rim_y_px=cy, rim_radius_px=r_rim,
                               rim_radius_sd_px=r_rim_sd, rim_angle_rad=th, dv_over_v=dv,
                               dv_over_v_sd=dv_sd if math.isfinite(dv_sd) else UNBOUNDED_DV_SD, folds=cc.folds,
-                              folds_sd=cc.folds_sd, folds_confidence=cc.confidence, fold_angles_rad=cc.angles_rad,
-                              rim_clipped_fraction=rim.clipped_fraction, fold_tips_px=tips)
+                              folds_sd=max(cc.folds_sd, UNTRACED_FOLDS_SD), folds_confidence=cc.confidence,
+                              fold_angles_rad=cc.angles_rad, rim_clipped_fraction=rim.clipped_fraction, fold_tips_px=tips)
 
 
 def _censored_radius(fit, rim, deformed_note):

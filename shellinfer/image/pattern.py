@@ -27,8 +27,7 @@ W-th harmonic *stands out* of its spectrum:
 
 The evidence for W is the sum over annuli of the positive per-annulus evidence; a count needs
 ``EVIDENCE_MIN`` in total from at least ``BANDS_MIN`` annuli (a single annulus' comb is too easily a
-fluke of one feature). Of W and 2W both counted, 2W is kept where its own harmonic is the stronger (a
-W-gon's jittered corners give its W/2 some power, and W/2's nested evidence holds W's). The annuli that carry W bound where the pattern lies: the rim is at or just
+fluke of one feature). The annuli that carry W bound where the pattern lies: the rim is at or just
 outside the outermost (the folds end at the corners).
 """
 
@@ -126,11 +125,10 @@ def side_bands(B: np.ndarray, w: int) -> bool:
             and _beats(B, hi, (hi + 1, hi + 2), tail=False))
 
 
-def band_evidence(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def band_evidence(F: np.ndarray) -> np.ndarray:
     """One annulus' spectrum F (complex, harmonics 0..): L(W) for W = 0..W_MAX, the nested evidence where
     the W-th harmonic stands out (or, for W > W_MAX / 2, the 2W-th: the two flanks of each fold make 2W
-    streaks, and 2W is no candidate of its own), the side-band pair's where that fits, else at most 0;
-    and the per-harmonic chi^2 against the local floor (folds._chi2)."""
+    streaks, and 2W is no candidate of its own), the side-band pair's where that fits, else at most 0."""
     from .folds import _chi2, _evidence
 
     B = np.abs(F) ** 2
@@ -144,7 +142,7 @@ def band_evidence(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         fund = L_nested[w] if tooth else -np.inf
         side = (z2[w - 1] + z2[w + 1]) / 2.0 - 2 * pen if side_bands(B, w) else -np.inf
         L[w] = max(fund, side, min(L_nested[w], 0.0))
-    return L, z2
+    return L
 
 
 def count_pattern(img, cx, cy, R, lo: float = RIM_SEARCH_LO, hi: float = PATTERN_HI) -> PatternCount | None:
@@ -156,9 +154,7 @@ def count_pattern(img, cx, cy, R, lo: float = RIM_SEARCH_LO, hi: float = PATTERN
     F, seen = band_spectra(img, cx, cy, R, edges)
     if seen.sum() < BANDS_MIN:
         return None
-    scored = [band_evidence(f) if s else (np.full(W_MAX + 1, -np.inf), np.zeros(HARMONICS_MAX + 1))
-              for f, s in zip(F, seen)]
-    Ls, z2 = np.array([x[0] for x in scored]), np.array([x[1] for x in scored])
+    Ls = np.array([band_evidence(f) if s else np.full(W_MAX + 1, -np.inf) for f, s in zip(F, seen)])
     carry = Ls > 0
     total = np.where(carry, Ls, 0.0).sum(axis=0)
     total[:FOLDS_MIN] = -np.inf
@@ -168,13 +164,6 @@ def count_pattern(img, cx, cy, R, lo: float = RIM_SEARCH_LO, hi: float = PATTERN
         return None
     ws = np.arange(W_MAX + 1)
     best = int(ws[ok][np.argmax(total[ok])])
-    # W/2 against W: a W-gon's jittered corners put some power at W/2, whose nested evidence then holds
-    # W's as well; the count is the family whose fundamental is the stronger where both are carried.
-    while 2 * best <= W_MAX and ok[2 * best]:
-        both = carry[:, best] & carry[:, 2 * best]
-        if not z2[both, 2 * best].sum() > z2[both, best].sum():
-            break
-        best *= 2
     # p(W) over the candidates carried by enough annuli, "no pattern" at 0 (as folds.count_creases did).
     logs = np.concatenate([[0.0], total[ok]])
     p = np.exp(logs - logs.max())
