@@ -72,13 +72,16 @@ def _chi2(amp2: np.ndarray, half: int = 8) -> np.ndarray:
     0 < |j - k| <= half, j >= 2 (peaks are sparse, so the median is the noise; a median of chi^2_2 is
     2 ln 2 times the per-component variance). Correlated noise makes the floor rise towards low k; a
     local floor follows it where a single white-noise level would not."""
+    amp2 = np.asarray(amp2, float)
     K = len(amp2) - 1
     out = np.zeros(K + 1)
-    for k in range(2, K + 1):
-        j = np.arange(max(2, k - half), min(K, k + half) + 1)
-        j = j[j != k]
-        med = np.median(amp2[j]) if j.size else np.inf
-        out[k] = 2 * np.log(2) * amp2[k] / max(med, 1e-30)
+    if K < 3:  # no neighbour j >= 2 besides k itself: no floor (the former loop's infinite median)
+        return out
+    k = np.arange(2, K + 1)[:, None]
+    j = k + np.concatenate([np.arange(-half, 0), np.arange(1, half + 1)])[None, :]
+    valid = (j >= 2) & (j <= K)
+    med = np.nanmedian(np.where(valid, amp2[np.clip(j, 0, K)], np.nan), axis=1)
+    out[2:] = 2 * np.log(2) * amp2[2:] / np.maximum(med, 1e-30)
     return out
 
 

@@ -38,13 +38,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..conventions import FOLDS_MIN
-from .rim import RIM_SEARCH_LO, polar_map
+from .rim import RIM_SEARCH_LO, polar_map, radial_bin
 
 PATTERN_HI = 0.92  # outer end of the annuli, units of R: the rim search's limit (rim.find_rim) at most
 W_MAX = 15  # largest W scored (procedural and solver shells: 3-15)
 HARMONICS_MAX = 48  # harmonics of each annulus' profile scored (3 W for W = 15 is 45)
 BAND_WIDTH_R = 0.05  # annulus width, units of R ...
 BAND_WIDTH_PX_MIN = 2.5  # ... and at least this many pixels (a capsule of 50 px: 0.05 R is 2.5 px)
+SAMPLES_PER_BAND = 6  # radial samples averaged per annulus, at least (the rim map's bin where finer)
 PEAK_RATIO = 2.0  # the W-th harmonic's power over each neighbour's (and over the 1/k^2 tail)
 INTERLEAVE_K_MAX = 10  # halfway harmonics checked for even W: a clamped cosine's tail is k^-4 beyond
 EVIDENCE_MIN = 10.0  # ln Bayes factor summed over annuli (the former crease cue's threshold)
@@ -81,7 +82,9 @@ def band_edges(R: float, lo: float = RIM_SEARCH_LO, hi: float = PATTERN_HI) -> n
 def band_spectra(img, cx, cy, R, edges) -> tuple[np.ndarray, np.ndarray]:
     """Per annulus (rows): the complex spectrum of its angular profile (harmonics 0..N_PHI/2), and a
     mask of the annuli seen on at least 90 % of the turn (the others are not scored)."""
-    dr = max(1.0, R / 256.0)
+    # Radial step: the rim map's bin, or a sixth of an annulus where that is coarser (each annulus' profile is
+    # a mean over its radii; SAMPLES_PER_BAND of them, anti-aliased by the blur, carry its pattern).
+    dr = max(radial_bin(R), (edges[1] - edges[0]) * R / SAMPLES_PER_BAND)
     n_r = max(8, int(np.ceil((edges[-1] - edges[0]) * R / dr)) + 1)
     _, r, P = polar_map(img, cx, cy, edges[0] * R, edges[-1] * R, n_r, n_phi=N_PHI, blur=0.5 * dr if dr > 1 else 0.0)
     out, ok = [], []
