@@ -81,7 +81,8 @@ def band_edges(R: float, lo: float = RIM_SEARCH_LO, hi: float = PATTERN_HI) -> n
 
 def band_spectra(img, cx, cy, R, edges) -> tuple[np.ndarray, np.ndarray]:
     """Per annulus (rows): the complex spectrum of its angular profile (harmonics 0..N_PHI/2), and a
-    mask of the annuli seen on at least 90 % of the turn (the others are not scored)."""
+    mask of the annuli seen on the whole turn (the others are not scored: a gap where the frame cuts the
+    disc is a jump in azimuth, whose spectrum no comb test needs to face)."""
     # Radial step: the rim map's bin, or a sixth of an annulus where that is coarser (each annulus' profile is
     # a mean over its radii; SAMPLES_PER_BAND of them, anti-aliased by the blur, carry its pattern).
     dr = max(radial_bin(R), (edges[1] - edges[0]) * R / SAMPLES_PER_BAND)
@@ -91,7 +92,7 @@ def band_spectra(img, cx, cy, R, edges) -> tuple[np.ndarray, np.ndarray]:
     for a, b in zip(edges[:-1], edges[1:]):
         S = P[:, (r >= a * R) & (r < b * R)]
         seen = np.all(np.isfinite(S), axis=1) if S.size else np.zeros(N_PHI, bool)
-        ok.append(S.shape[1] > 0 and seen.mean() >= 0.9)
+        ok.append(S.shape[1] > 0 and bool(seen.all()))
         if not ok[-1]:
             out.append(np.zeros(N_PHI // 2 + 1, complex))
             continue

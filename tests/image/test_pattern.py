@@ -154,3 +154,14 @@ def test_rim_count_far_from_the_pattern_takes_the_pattern():
     assert _pattern_check(img, fit, rim, near) is None
     round_rim = FoldCount("axisymmetric", None, float("nan"), 0.9, (), 0.0, None, None, None)
     assert _pattern_check(img, fit, rim, round_rim) is None
+
+
+def test_disc_cut_by_the_frame_is_not_scored():
+    # The annuli that leave the frame are not scored (a gap in azimuth is a jump): a capsule whose
+    # outer annuli are cut keeps only the inner ones, and with too few of them there is no count.
+    img = _polygon_rim(6, 0.7, 20.0, seed=6)
+    c = N / 2 + 0.3
+    assert count_pattern(img, c, c, R).folds == 6
+    cut = img[:, : int(c + 0.55 * R)]  # the frame ends at 0.55 R right of the centre
+    pc = count_pattern(cut, c, c, R)
+    assert pc is None or pc.outer_r <= 0.55 + 1e-9, pc
