@@ -15,7 +15,7 @@ harmonic evidence (folds._evidence: W, 2W, 3W against a local floor, BIC price p
 W-th harmonic *stands out* of its spectrum:
 
 - above its neighbours at W +- 1 and W +- 2 by ``PEAK_RATIO``: a comb, not a smooth (red) spectrum, and
-  not one lobe of the sinc-like spectrum of a pattern with jumps (a terminator, a cast shadow). A
+  not one lobe of the sinc-like spectrum of a pattern with jumps (a terminator, a cast shadow);
   and above the 1/k^2 tail of the first harmonic, B_1 / W^2, which is what a pattern with jumps in
   azimuth (a half-lit disc, an off-centre ring crossing the annulus: a square wave) puts at W (the
   first harmonic itself, the light's and the tilt's, is never a neighbour);
@@ -23,7 +23,9 @@ W-th harmonic *stands out* of its spectrum:
   ``INTERLEAVE_K_MAX``): a clamped cosine (Lambert light with a terminator) fills every even harmonic;
 - or, under oblique light, as the pair of side bands W - 1 and W + 1 of a W-faceted dimple whose facets
   are lit by cos(phi - phi_light) (a staircase of a cosine: the power sits at W +- 1, the W-th is a
-  dip), each standing out of its two outer neighbours (W >= 5).
+  dip), each standing out of its two outer neighbours (W >= 5);
+- for W > W_MAX / 2 its 2W harmonic may stand in (the two flanks of each fold make 2W streaks, and 2W is
+  no candidate of its own).
 
 The evidence for W is the sum over annuli of the positive per-annulus evidence; a count needs
 ``EVIDENCE_MIN`` in total from at least ``BANDS_MIN`` annuli (a single annulus' comb is too easily a
@@ -38,9 +40,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..conventions import FOLDS_MIN
-from .rim import RIM_SEARCH_LO, polar_map, radial_bin
+from .rim import OUTLINE_MARGIN, RIM_SEARCH_LO, polar_map, radial_bin
 
-PATTERN_HI = 0.92  # outer end of the annuli, units of R: the rim search's limit (rim.find_rim) at most
+PATTERN_HI = 1.0 - OUTLINE_MARGIN  # outer end of the annuli, units of R: the rim search's limit at most
 W_MAX = 15  # largest W scored (procedural and solver shells: 3-15)
 HARMONICS_MAX = 48  # harmonics of each annulus' profile scored (3 W for W = 15 is 45)
 BAND_WIDTH_R = 0.05  # annulus width, units of R ...

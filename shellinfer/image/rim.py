@@ -31,6 +31,7 @@ log = logging.getLogger(__name__)
 
 N_PHI = 720
 RIM_SEARCH_LO = 0.3  # inner end of the rim search, units of R
+OUTLINE_MARGIN = 0.08  # the rim search ends this far inside the outline (units of R; 4 edge widths if wider)
 FOURIER_ORDER = 48
 RADIAL_BINS = 256  # radial bin of the polar maps: R / RADIAL_BINS, at least one pixel
 CLIPPED_MIN = 0.05  # fraction of azimuths at the search limit above which the rim radius is censored
@@ -394,10 +395,10 @@ def _locate_crest(P, path, s, pol):
 
 def find_rim(img: np.ndarray, cx: float, cy: float, R: float, *, rng: np.random.Generator,
              edge_px: float = 2.0) -> RimFit:
-    """Search the rim between 0.3 R and inside the outline band (R - max(0.08 R, 4 edge widths))."""
+    """Search the rim between 0.3 R and inside the outline band (R - max(OUTLINE_MARGIN R, 4 edge widths))."""
     dr = radial_bin(R)
     r_lo = RIM_SEARCH_LO * R
-    r_hi = R - max(0.08 * R, 4.0 * edge_px)
+    r_hi = R - max(OUTLINE_MARGIN * R, 4.0 * edge_px)
     n_r = int((r_hi - r_lo) / dr) + 1
     empty = RimFit(False, "", 0.0, 0.0, 0.0, np.zeros(0), np.zeros(0), None)
     if n_r < 12:
