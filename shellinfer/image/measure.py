@@ -400,14 +400,17 @@ def _pattern_check(img, fit, rim, fc):
     """The rim's count against the W-fold pattern across the disc (pattern.count_pattern, about the
     capsule centre, out to the rim search's limit): a polygonal rim whose count is PATTERN_DISAGREEMENT or
     more folds from the pattern's takes the pattern's (the rim's count is the one an oval, a tilt or a
-    jumpy path confuses: W 3-4 read for rims of 8-12 corners), with the disagreement in the sd.
-    (folds, sd, confidence, state, angles, note) or None when the rim's count stands. A round rim stays
+    jumpy path confuses: W 3-4 read for rims of 8-12 corners), with the disagreement in the sd, unless the
+    pattern's W is half the rim's (its sub-harmonic). (folds, sd, confidence, state, angles, note) or None
+    when the rim's count stands. A round rim stays
     round: a solver bowl on a 2,562-vertex icosphere carries its mesh's five-fold facet pattern
     (tests/image/test_solver_meshes.py)."""
     if fc.state != "polygonal":
         return None
     pc = count_pattern(img, fit.x, fit.y, fit.r, hi=min(rim.search_limit_px / fit.r, PATTERN_HI))
-    if pc is None or abs(pc.folds - fc.folds) < PATTERN_DISAGREEMENT:
+    if pc is None or abs(pc.folds - fc.folds) < PATTERN_DISAGREEMENT or fc.folds == 2 * pc.folds:
+        # (A pattern of half the rim's corners is its sub-harmonic: a W-gon's jittered corners give W/2 some
+        # power, and W/2's nested evidence holds W's.)
         return None
     sd = math.sqrt(pc.folds_sd ** 2 + fc.folds_sd ** 2 + (0.5 * (pc.folds - fc.folds)) ** 2)
     return (pc.folds, sd, 0.5 * pc.confidence, "polygonal", pc.angles_rad,

@@ -152,6 +152,8 @@ def test_rim_count_far_from_the_pattern_takes_the_pattern():
     assert (folds, state) == (9, "polygonal") and sd >= 3.0 and len(angles) == 9 and "pattern" in note
     near = FoldCount("polygonal", 8, 0.3, 0.9, (), 20.0, 8, 8, None)
     assert _pattern_check(img, fit, rim, near) is None
+    double = FoldCount("polygonal", 18, 0.3, 0.9, (), 20.0, 18, 18, None)  # the pattern is its sub-harmonic
+    assert _pattern_check(img, fit, rim, double) is None
     round_rim = FoldCount("axisymmetric", None, float("nan"), 0.9, (), 0.0, None, None, None)
     assert _pattern_check(img, fit, rim, round_rim) is None
 
