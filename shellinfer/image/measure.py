@@ -381,9 +381,19 @@ def _with_rim(img, fit, rim, base, r_sd, deformed_note) -> CapsuleMeasurement:
         # is itself the corners' signature (solver shells: k = W on all deep states) when the rim's
         # spectrum failed (the feature found inside such an outline is the dimple's inner wall, whose
         # corners are not the rim's); OUTLINE_FOLDS_SD and OUTLINE_FOLDS_CONFIDENCE say how sure.
-        folds, folds_sd, conf, state, angles, tips = (fit.modulation_order, OUTLINE_FOLDS_SD,
-                                                       OUTLINE_FOLDS_CONFIDENCE, "polygonal", (), ())
-        note += f"; W from the outline's {fit.modulation_order}-fold shape (rim cues: {fc.state})"
+        # The fold pattern, where there is one, is read before the outline (as in _creases_or_sphere): k can
+        # be a multiple or divisor of W, or the tilt's own asymmetry.
+        pc = count_pattern(img, fit.x, fit.y, fit.r, hi=min(rim.search_limit_px / fit.r, PATTERN_HI))
+        if pc is not None:
+            folds, folds_sd, conf, state, angles = (pc.folds, max(pc.folds_sd, UNTRACED_FOLDS_SD), pc.confidence,
+                                                    "polygonal", pc.angles_rad)
+            tips = _image_points(fit.x, fit.y, angles, rim.curve(np.asarray(angles, float)))
+            note += (f"; W from a {pc.folds}-fold pattern in azimuth across the disc (rim cues: {fc.state}; "
+                     f"outline {fit.modulation_order}-fold)")
+        else:
+            folds, folds_sd, conf, state, angles, tips = (fit.modulation_order, OUTLINE_FOLDS_SD,
+                                                           OUTLINE_FOLDS_CONFIDENCE, "polygonal", (), ())
+            note += f"; W from the outline's {fit.modulation_order}-fold shape (rim cues: {fc.state})"
     tcols = {} if tilt is None else dict(tilt_rad=tilt.tilt_rad, tilt_sd_rad=tilt.tilt_sd_rad,
                                          tilt_azimuth_rad=tilt.azimuth_rad, rim_axis_ratio=tilt.axis_ratio,
                                          tilt_used=ellipse is not None)

@@ -167,3 +167,19 @@ def test_disc_cut_by_the_frame_is_not_scored():
     cut = img[:, : int(c + 0.55 * R)]  # the frame ends at 0.55 R right of the centre
     pc = count_pattern(cut, c, c, R)
     assert pc is None or pc.outer_r <= 0.55 + 1e-9, pc
+
+
+def test_pattern_read_before_a_k_fold_outline():
+    # A 3-fold silhouette (2.5 % of R), a round rim line at 0.6 R and eight radial creases inside it: the
+    # rim is round, and W comes from the creases' pattern, not from the outline's k = 3.
+    rho, phi, _ = _grid()
+    edge = 1 + 0.025 * np.cos(3 * phi)
+    inside = rho < edge
+    nz = np.sqrt(np.clip(1 - (rho / edge) ** 2, 2e-3, 1))
+    img = np.where(inside, 40.0 + 12.0 / nz, 10.0)
+    img = img + 30.0 * inside * np.exp(-0.5 * ((rho - 0.6) / 0.012) ** 2)
+    streak = np.exp(-0.5 * (np.angle(np.exp(1j * 8 * (phi - 0.2))) / 0.25) ** 2)
+    img = _finish(img + 14.0 * inside * (rho > 0.2) * (rho < 0.58) * streak, 3, 5.0)
+    (m,) = measure_array(img)
+    assert m.outline_modulation >= 0.01 and (m.state, m.folds) == ("polygonal", 8), (m.state, m.folds, m.error)
+    assert m.folds_sd >= 1.0 and "pattern" in m.error
