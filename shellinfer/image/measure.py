@@ -248,7 +248,7 @@ def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=No
         cc = count_creases(img, fit.x, fit.y, fit.r) if searched else None
     cue, lo, pattern_to = "the creases", min(rim.search_limit_px, fit.r), NAN
     if cc is None and searched:
-        pc = count_pattern(img, fit.x, fit.y, fit.r, hi=min(rim.search_limit_px / fit.r, PATTERN_HI))
+        pc = _fold_pattern(img, fit, rim)
         if pc is not None:
             cc = CreaseCount(pc.folds, pc.folds_sd, pc.confidence, pc.evidence, pc.angles_rad)
             cue, pattern_to = "the fold pattern", pc.outer_r
@@ -371,19 +371,20 @@ def _with_rim(img, fit, rim, base, r_sd, deformed_note) -> CapsuleMeasurement:
     tips = _tips(fold_rim, ellipse, fit, angles)
     if ellipse is not None:
         angles = tuple(float(math.atan2(-(y - rim_y), x - rim_x) % (2 * math.pi)) for x, y in tips)
-    pattern = _pattern_check(img, fit, rim, fc)
+    # An axisymmetric shell has a round silhouette face-on: a k-fold outline (k >= 3, >= 1 % of R) is itself
+    # the corners' signature (solver shells: k = W on all deep states) when the rim's spectrum failed (the
+    # feature found inside such an outline is the dimple's inner wall, whose corners are not the rim's);
+    # OUTLINE_FOLDS_SD and OUTLINE_FOLDS_CONFIDENCE say how sure.
+    outline_w = bool(deformed_note) and (fc.state != "polygonal" or fc.by_corners) and fit.modulation_order >= 3
+    pc = _fold_pattern(img, fit, rim) if fc.state == "polygonal" or outline_w else None
+    pattern = _pattern_check(fc, pc)
     if pattern is not None:
         folds, folds_sd, conf, state, angles, why = pattern
         tips = _image_points(fit.x, fit.y, angles, rim.curve(np.asarray(angles, float)))
         note = "; ".join(x for x in (note, why) if x)
-    elif deformed_note and (fc.state != "polygonal" or fc.by_corners) and fit.modulation_order >= 3:
-        # An axisymmetric shell has a round silhouette face-on: a k-fold outline (k >= 3, >= 1 % of R)
-        # is itself the corners' signature (solver shells: k = W on all deep states) when the rim's
-        # spectrum failed (the feature found inside such an outline is the dimple's inner wall, whose
-        # corners are not the rim's); OUTLINE_FOLDS_SD and OUTLINE_FOLDS_CONFIDENCE say how sure.
+    elif outline_w:
         # The fold pattern, where there is one, is read before the outline (as in _creases_or_sphere): k can
         # be a multiple or divisor of W, or the tilt's own asymmetry.
-        pc = count_pattern(img, fit.x, fit.y, fit.r, hi=min(rim.search_limit_px / fit.r, PATTERN_HI))
         if pc is not None:
             folds, folds_sd, conf, state, angles = (pc.folds, max(pc.folds_sd, UNTRACED_FOLDS_SD), pc.confidence,
                                                     "polygonal", pc.angles_rad)
@@ -406,18 +407,22 @@ def _with_rim(img, fit, rim, base, r_sd, deformed_note) -> CapsuleMeasurement:
         fold_tips_px=tips)
 
 
-def _pattern_check(img, fit, rim, fc):
-    """The rim's count against the W-fold pattern across the disc (pattern.count_pattern, about the
-    capsule centre, out to the rim search's limit): a polygonal rim whose count is PATTERN_DISAGREEMENT or
-    more folds from the pattern's takes the pattern's (the rim's count is the one an oval, a tilt or a
-    jumpy path confuses: W 3-4 read for rims of 8-12 corners), with the disagreement in the sd, unless the
-    pattern's W is half the rim's (its sub-harmonic). (folds, sd, confidence, state, angles, note) or None
-    when the rim's count stands. A round rim stays
+def _fold_pattern(img, fit, rim):
+    """The W-fold pattern across the disc about the capsule centre, out to the rim search's limit
+    (pattern.count_pattern), or None."""
+    return count_pattern(img, fit.x, fit.y, fit.r, hi=min(rim.search_limit_px / fit.r, PATTERN_HI))
+
+
+def _pattern_check(fc, pc):
+    """The rim's count ``fc`` against the fold pattern's ``pc`` (_fold_pattern, None if there is none): a
+    polygonal rim whose count is PATTERN_DISAGREEMENT or more folds from the pattern's takes the pattern's
+    (the rim's count is the one an oval, a tilt or a jumpy path confuses: W 3-4 read for rims of 8-12
+    corners), with the disagreement in the sd, unless the pattern's W is half the rim's (its sub-harmonic).
+    (folds, sd, confidence, state, angles, note) or None when the rim's count stands. A round rim stays
     round: a solver bowl on a 2,562-vertex icosphere carries its mesh's five-fold facet pattern
     (tests/image/test_solver_meshes.py)."""
     if fc.state != "polygonal":
         return None
-    pc = count_pattern(img, fit.x, fit.y, fit.r, hi=min(rim.search_limit_px / fit.r, PATTERN_HI))
     if pc is None or abs(pc.folds - fc.folds) < PATTERN_DISAGREEMENT or fc.folds == 2 * pc.folds:
         # (A pattern of half the rim's corners is its sub-harmonic: a W-gon's jittered corners give W/2 some
         # power, and W/2's nested evidence holds W's.)

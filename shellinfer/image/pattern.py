@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..conventions import FOLDS_MIN
+from .folds import _chi2, _evidence
 from .rim import OUTLINE_MARGIN, RIM_SEARCH_LO, polar_map, radial_bin
 
 PATTERN_HI = 1.0 - OUTLINE_MARGIN  # outer end of the annuli, units of R: the rim search's limit at most
@@ -98,8 +99,8 @@ def band_spectra(img, cx, cy, R, edges) -> tuple[np.ndarray, np.ndarray]:
         if not ok[-1]:
             out.append(np.zeros(N_PHI // 2 + 1, complex))
             continue
-        S = S - np.nanmean(S, axis=0, keepdims=True)
-        q = np.nan_to_num(np.nanmean(S, axis=1))
+        S = S - S.mean(axis=0, keepdims=True)  # every sample finite: the whole turn is seen
+        q = S.mean(axis=1)
         out.append(np.fft.rfft(q - q.mean()))
     return np.array(out), np.array(ok)
 
@@ -135,8 +136,6 @@ def band_evidence(F: np.ndarray) -> np.ndarray:
     """One annulus' spectrum F (complex, harmonics 0..): L(W) for W = 0..W_MAX, the nested evidence where
     the W-th harmonic stands out (or, for W > W_MAX / 2, the 2W-th: the two flanks of each fold make 2W
     streaks, and 2W is no candidate of its own), the side-band pair's where that fits, else at most 0."""
-    from .folds import _chi2, _evidence
-
     B = np.abs(F) ** 2
     z2 = _chi2(B[:HARMONICS_MAX + 1])
     z2[:LIGHT_K_MAX + 1] = 0.0

@@ -141,21 +141,22 @@ def test_rim_count_far_from_the_pattern_takes_the_pattern():
     # A rim path read as 3 corners on a 9-fold rim (an oval or a jumpy path does this): the pattern's 9,
     # with the disagreement in the sd; a count one fold off stands.
     from shellinfer.image.folds import FoldCount
-    from shellinfer.image.measure import _pattern_check
+    from shellinfer.image.measure import _fold_pattern, _pattern_check
     from shellinfer.image.rim import RimFit
 
     img = _polygon_rim(9, 0.7, 12.0, seed=9)
     fit = type("Fit", (), dict(x=N / 2 + 0.3, y=N / 2 + 0.3, r=R))()
     rim = RimFit(True, "", 0.0, 0.0, 1.0, np.zeros(0), np.zeros(0), None, search_limit_px=0.92 * R)
+    pc = _fold_pattern(img, fit, rim)
     wrong = FoldCount("polygonal", 3, 0.3, 0.9, (), 20.0, 3, 3, None)
-    folds, sd, conf, state, angles, note = _pattern_check(img, fit, rim, wrong)
+    folds, sd, conf, state, angles, note = _pattern_check(wrong, pc)
     assert (folds, state) == (9, "polygonal") and sd >= 3.0 and len(angles) == 9 and "pattern" in note
     near = FoldCount("polygonal", 8, 0.3, 0.9, (), 20.0, 8, 8, None)
-    assert _pattern_check(img, fit, rim, near) is None
+    assert _pattern_check(near, pc) is None
     double = FoldCount("polygonal", 18, 0.3, 0.9, (), 20.0, 18, 18, None)  # the pattern is its sub-harmonic
-    assert _pattern_check(img, fit, rim, double) is None
+    assert _pattern_check(double, pc) is None
     round_rim = FoldCount("axisymmetric", None, float("nan"), 0.9, (), 0.0, None, None, None)
-    assert _pattern_check(img, fit, rim, round_rim) is None
+    assert _pattern_check(round_rim, pc) is None
 
 
 def test_disc_cut_by_the_frame_is_not_scored():
