@@ -80,16 +80,16 @@ class ShellModel:
         return {"stretch": e_s, "koiter": e_k, "total": e_s + e_k, "bend": e_b, "surface": e_surf, "area": float(area.sum())}
 
     def energy(self, x: np.ndarray) -> float:
-        g = self.geometry
-        return (stretching.energy(x, g.faces, self.alpha0, self.C_stretch)
-                + bending.energy(x, g.stencil, self.s0, self.K_bend, self.hinge))
+        """Stretching + Koiter bending (kappa), from the compiled one-pass kernel without the Hessian
+        (energy/fused.py): the line search's trials call it, ~3x faster than the numpy per-term sum
+        (energy_terms) and equal to it to rounding."""
+        return self.derivatives(x, hessian=False)[0]
 
     def volume(self, x: np.ndarray) -> float:
         return volume.volume(x, self.geometry.faces)
 
     def volume_gradient(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        V, gv, _ = volume.volume_grad_hess(x, self.geometry.faces, hessian=False)
-        return V, volume.assemble_gradient(gv, self.geometry.faces, self.geometry.n_vertices)
+        return volume.volume_and_gradient(x, self.geometry.faces)
 
     def project_volume(self, x: np.ndarray, v_target: float, iterations: int = 3) -> np.ndarray:
         """Move x along the volume gradient onto V = v_target (Newton in one variable)."""

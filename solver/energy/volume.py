@@ -35,6 +35,30 @@ def volume_grad_hess(x, faces, *, hessian=True):
     return V, g, H
 
 
+def volume_and_gradient(x, faces):
+    """(V, dV/dx as (3N,)) in one compiled pass over the faces: what volume_grad_hess and
+    assemble_gradient give, without the per-face arrays (the projection onto the volume constraint
+    calls it three times per line-search trial: 0.006 s a call in numpy at 10,242 vertices)."""
+    g = np.zeros(x.size)
+    return _volume_gradient(np.ascontiguousarray(x, dtype=np.float64), faces, g), g
+
+
+@numba.njit(cache=True, nogil=True)
+def _volume_gradient(x, faces, g):
+    """V = 1/6 sum_f x0 . (x1 x x2), its gradient added into g (3N,) face by face."""
+    vol = 0.0
+    for f in range(faces.shape[0]):
+        for i in range(3):
+            a, b, c = faces[f, i], faces[f, (i + 1) % 3], faces[f, (i + 2) % 3]
+            g[3 * a] += (x[b, 1] * x[c, 2] - x[b, 2] * x[c, 1]) / 6.0
+            g[3 * a + 1] += (x[b, 2] * x[c, 0] - x[b, 0] * x[c, 2]) / 6.0
+            g[3 * a + 2] += (x[b, 0] * x[c, 1] - x[b, 1] * x[c, 0]) / 6.0
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        vol += (x[a, 0] * (x[b, 1] * x[c, 2] - x[b, 2] * x[c, 1]) + x[a, 1] * (x[b, 2] * x[c, 0] - x[b, 0] * x[c, 2])
+                + x[a, 2] * (x[b, 0] * x[c, 1] - x[b, 1] * x[c, 0])) / 6.0
+    return vol
+
+
 def assemble_gradient(g_local, faces, n_vertices):
     """Sum a per-face (F, 9) gradient into a (3N,) vector."""
     dof = (3 * faces[:, :, None] + np.arange(3)).reshape(len(faces), 9)

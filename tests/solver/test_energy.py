@@ -228,3 +228,18 @@ def test_block_pattern_is_the_geometry_pattern(model):
         indptr, indices, _ = hessian_pattern(g.stencil, g.n_vertices)
         got = block_pattern(g.stencil, g.n_vertices)
         assert np.array_equal(got[0], indptr) and np.array_equal(got[1], indices)
+
+
+def test_compiled_energy_and_volume_gradient_equal_the_per_term_sums(model):
+    """model.energy (the one-pass kernel without the Hessian) and model.volume_gradient (one compiled
+    pass) against the numpy per-term functions, on a deformed shell: the line search and the volume
+    projection use the former."""
+    g = model.geometry
+    x = _deformed(model)
+    e_terms = (stretching.energy(x, g.faces, model.alpha0, model.C_stretch)
+               + bending.energy(x, g.stencil, model.s0, model.K_bend, model.hinge))
+    assert model.energy(x) == pytest.approx(e_terms, rel=EQUAL_TO_ROUNDING)
+    V, gl, _ = volume.volume_grad_hess(x, g.faces, hessian=False)
+    V2, gv = model.volume_gradient(x)
+    assert V2 == pytest.approx(V, rel=EQUAL_TO_ROUNDING) and V2 == pytest.approx(model.volume(x), rel=EQUAL_TO_ROUNDING)
+    np.testing.assert_array_equal(gv, volume.assemble_gradient(gl, g.faces, g.n_vertices))
