@@ -7,10 +7,10 @@ constraints: volume and, when held, the dimple), optionally moved by ``--jitter`
 noise (an iterate away from equilibrium). The variants are factorised and solved in turn, ``--reps``
 times (the machine is shared: alternation puts them under the same load), and their medians printed:
 (1) linalg.PARDISO_IPARM as shipped (no iterative refinement), (1b) the two-level parallel
-factorisation (iparm(24) = 1: solves twice as fast, 4x the peak memory over a deflation), (2) the same with MKL's default two
-refinement steps, (3) with symmetric scaling and weighted matching, (4) the unbordered Hessian K
-factorised alone plus the k solves of the Schur complement S = -G^T K^-1 G (Haynsworth: inertia of
-the bordered matrix = inertia(K) + inertia(S)). Per variant: factorisation and solve seconds, negative
+factorisation (iparm(24) = 1: solves twice as fast, 4x the peak memory over a deflation), (2) the
+same with MKL's default two refinement steps, (3) with symmetric scaling and weighted matching, (4)
+the unbordered Hessian K factorised alone plus the k solves of the Schur complement S = -G^T K^-1 G
+(Haynsworth: inertia of the bordered matrix = inertia(K) + inertia(S)). Per variant: factorisation and solve seconds, negative
 pivots, perturbed pivots, refinement steps done, the solution's relative residual, the factor's
 entries. Gives the figures of docs/solver.md ("PARDISO's parameters").
 """
@@ -31,7 +31,8 @@ from shellinfer.solver.material import Material
 from shellinfer.solver.model import build_model
 from shellinfer.solver.newton import NewtonSolver
 
-VARIANTS = {"shipped": {}, "two-level factorisation": {24: 1}, "refinement 2": {8: 2}, "scaling + matching": {11: 1, 13: 1}}
+VARIANTS = {"shipped": {}, "two-level factorisation": {24: 1}, "refinement 2": {8: 2},
+            "scaling + matching": {11: 1, 13: 1}}
 
 
 def _pardiso(A, extra):

@@ -45,17 +45,17 @@ def volume_and_gradient(x, faces):
 
 @numba.njit(cache=True, nogil=True)
 def _volume_gradient(x, faces, g):
-    """V = 1/6 sum_f x0 . (x1 x x2), its gradient added into g (3N,) face by face."""
+    """V = 1/6 sum_f x0 . (x1 x x2), its gradient added into g (3N,) face by face (face_terms)."""
+    X, gf, H = np.empty(9), np.empty(9), np.empty((9, 9))
     vol = 0.0
     for f in range(faces.shape[0]):
-        for i in range(3):
-            a, b, c = faces[f, i], faces[f, (i + 1) % 3], faces[f, (i + 2) % 3]
-            g[3 * a] += (x[b, 1] * x[c, 2] - x[b, 2] * x[c, 1]) / 6.0
-            g[3 * a + 1] += (x[b, 2] * x[c, 0] - x[b, 0] * x[c, 2]) / 6.0
-            g[3 * a + 2] += (x[b, 0] * x[c, 1] - x[b, 1] * x[c, 0]) / 6.0
-        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
-        vol += (x[a, 0] * (x[b, 1] * x[c, 2] - x[b, 2] * x[c, 1]) + x[a, 1] * (x[b, 2] * x[c, 0] - x[b, 0] * x[c, 2])
-                + x[a, 2] * (x[b, 0] * x[c, 1] - x[b, 1] * x[c, 0])) / 6.0
+        for a in range(3):
+            for c in range(3):
+                X[3 * a + c] = x[faces[f, a], c]
+        vol += face_terms(X, gf, H, False)
+        for a in range(3):
+            for c in range(3):
+                g[3 * faces[f, a] + c] += gf[3 * a + c]
     return vol
 
 
