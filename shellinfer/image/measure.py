@@ -246,7 +246,8 @@ def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=No
     searched = np.isfinite(rim.search_limit_px)
     if cc is None:
         cc = count_creases(img, fit.x, fit.y, fit.r) if searched else None
-    cue, lo, pattern_to = "the creases", min(rim.search_limit_px, fit.r), NAN
+    limit = min(rim.search_limit_px, fit.r)
+    cue, lo, pattern_to = "the creases", limit, NAN
     if cc is None and searched:
         pc = _fold_pattern(img, fit, rim)
         if pc is not None:
@@ -274,7 +275,7 @@ def _creases_or_sphere(img, fit, rim, base, r_sd, note, state="spherical", cc=No
         sign = f"the outline is {cc.folds}-fold"
     where = (f"a deep depression with its rim between {lo / fit.r:.2f} R and the outline" if cue != "the fold pattern"
              else f"a depression with its rim not traced, between {lo / fit.r:.2f} R and the outline")
-    why = (f"{seen} inside {min(rim.search_limit_px, fit.r) / fit.r:.2f} R, but {sign}: {where}; W from {cue}, "
+    why = (f"{seen} inside {limit / fit.r:.2f} R, but {sign}: {where}; W from {cue}, "
            "rim radius and dV/V censored to that range")
     if cue not in ("the creases", "the fold pattern"):
         why = f"{note}; {why}"
@@ -380,21 +381,21 @@ def _with_rim(img, fit, rim, base, r_sd, deformed_note) -> CapsuleMeasurement:
     pattern = _pattern_check(fc, pc)
     if pattern is not None:
         folds, folds_sd, conf, state, angles, why = pattern
-        tips = _image_points(fit.x, fit.y, angles, rim.curve(np.asarray(angles, float)))
         note = "; ".join(x for x in (note, why) if x)
-    elif outline_w:
+    elif outline_w and pc is not None:
         # The fold pattern, where there is one, is read before the outline (as in _creases_or_sphere): k can
         # be a multiple or divisor of W, or the tilt's own asymmetry.
-        if pc is not None:
-            folds, folds_sd, conf, state, angles = (pc.folds, max(pc.folds_sd, UNTRACED_FOLDS_SD), pc.confidence,
-                                                    "polygonal", pc.angles_rad)
-            tips = _image_points(fit.x, fit.y, angles, rim.curve(np.asarray(angles, float)))
-            note += (f"; W from a {pc.folds}-fold pattern in azimuth across the disc (rim cues: {fc.state}; "
-                     f"outline {fit.modulation_order}-fold)")
-        else:
-            folds, folds_sd, conf, state, angles, tips = (fit.modulation_order, OUTLINE_FOLDS_SD,
-                                                           OUTLINE_FOLDS_CONFIDENCE, "polygonal", (), ())
-            note += f"; W from the outline's {fit.modulation_order}-fold shape (rim cues: {fc.state})"
+        folds, folds_sd, conf, state, angles = (pc.folds, max(pc.folds_sd, UNTRACED_FOLDS_SD), pc.confidence,
+                                                "polygonal", pc.angles_rad)
+        note += (f"; W from a {pc.folds}-fold pattern in azimuth across the disc (rim cues: {fc.state}; "
+                 f"outline {fit.modulation_order}-fold)")
+    elif outline_w:
+        folds, folds_sd, conf, state, angles, tips = (fit.modulation_order, OUTLINE_FOLDS_SD,
+                                                       OUTLINE_FOLDS_CONFIDENCE, "polygonal", (), ())
+        note += f"; W from the outline's {fit.modulation_order}-fold shape (rim cues: {fc.state})"
+    if pattern is not None or (outline_w and pc is not None):
+        # The pattern's fold angles, placed on the traced rim.
+        tips = _image_points(fit.x, fit.y, angles, rim.curve(np.asarray(angles, float)))
     tcols = {} if tilt is None else dict(tilt_rad=tilt.tilt_rad, tilt_sd_rad=tilt.tilt_sd_rad,
                                          tilt_azimuth_rad=tilt.azimuth_rad, rim_axis_ratio=tilt.axis_ratio,
                                          tilt_used=ellipse is not None)
